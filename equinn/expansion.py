@@ -1,0 +1,160 @@
+"""From basis coefficients to dense weights, once per forward — or once per sequence.
+
+Equivariant layers keep as parameters the coefficients of their weight in the intertwiner basis
+(escnn's design, facts.md) and *expand* them into a dense matrix that plain BLAS kernels then use,
+so a layer costs what a dense layer of the same shape costs plus one small expansion.
+
+:class:`BlockExpansion` does the expansion. The components of ρ_in and ρ_out are grouped by type;
+every (out type, in type) pair contributes one block ``Σ_k w[o, i, k] B_k`` for all copies at
+once (one small matmul), and the blocks are placed back in the representation's own layout.
+
+:class:`Expandable` is the base of every layer with expanded weights. It decides when to expand:
+- training: on every forward, so gradients reach the coefficients;
+- eval with no gradient needed: once, cached until a parameter changes (in place or replaced);
+- inside ``with expand_once(model):``: once for the whole block, autograd graph kept, so a time
+  loop (the RSSM, the GRU) reuses one expansion for all steps and backward still works.
+"""
+from __future__ import annotations
+
+import contextlib
+from collections import OrderedDict
+
+import numpy as np
+import torch
+from torch import nn
+
+from groups import Representation, component_basis
+
+
+class BlockExpansion:
+    """The linear map coefficients (n_coefficients,) → W (ρ_out.dim, ρ_in.dim) onto Hom_G(ρ_in, ρ_out)."""
+
+    def __init__(self, rho_in: Representation, rho_out: Representation):
+        if not isinstance(rho_in, Representation) or not isinstance(rho_out, Representation):
+            raise TypeError(
+                "rho_in and rho_out must be groups.Representation objects, got "
+                f"{type(rho_in).__name__} and {type(rho_out).__name__}"
+            )
+        if rho_in.group is not rho_out.group:
+            raise ValueError(
+                f"rho_in is a representation of {rho_in.group} but rho_out of {rho_out.group}; "
+                "an equivariant layer maps between representations of one group"
+            )
+        self.rho_in, self.rho_out = rho_in, rho_out
+        in_types, in_perm = _group_by_type(rho_in)
+        out_types, out_perm = _group_by_type(rho_out)
+        # blocks[r][c] = (coefficient offset, m_out, m_in, K, float64 basis), None where Hom is 0.
+        self.blocks = []
+        self._out_types, self._in_types = out_types, in_types
+        offset, std = 0, []
+        for t_out, m_out in out_types.items():
+            row = []
+            for t_in, m_in in in_types.items():
+                basis = component_basis(t_in, t_out)
+                row.append(None if len(basis) == 0 else (offset, m_out, m_in, len(basis), basis))
+                offset += m_out * m_in * len(basis)
+            self.blocks.append(row)
+            # LeCun-normal in the basis: E‖W x‖² = t_out.dim per output component for unit-variance
+            # x, since E‖Σ_k w_k B_k x‖² = σ² Σ_k ‖B_k‖²_F over all input copies.
+            fan = sum(r[2] * float(np.sum(r[4] ** 2)) for r in row if r is not None)
+            for r in row:
+                if r is not None:
+                    std.append(np.full(r[1] * r[2] * r[3], np.sqrt(t_out.dim / fan)))
+        self.n_coefficients = offset
+        self.init_std = np.concatenate(std) if std else np.zeros(0)
+        self._out_inverse = None if out_perm is None else np.argsort(out_perm)
+        self._in_inverse = None if in_perm is None else np.argsort(in_perm)
+        self._cast_cache: dict = {}
+
+    def _bases(self, like: torch.Tensor):
+        key = (like.device, like.dtype)
+        if key not in self._cast_cache:
+            # Cast from the float64 master copy, so float64 layers are exact whatever came before.
+            bases = [
+                [None if r is None else torch.tensor(r[4], dtype=like.dtype, device=like.device).flatten(1) for r in row]
+                for row in self.blocks
+            ]
+            perms = tuple(
+                None if p is None else torch.as_tensor(p, device=like.device) for p in (self._out_inverse, self._in_inverse)
+            )
+            self._cast_cache[key] = (bases, perms)
+        return self._cast_cache[key]
+
+    def __call__(self, coefficients: torch.Tensor) -> torch.Tensor:
+        bases, (out_inv, in_inv) = self._bases(coefficients)
+        rows = []
+        for (t_out, m_out), row, row_bases in zip(self._out_types.items(), self.blocks, bases):
+            blocks = []
+            for (t_in, m_in), r, basis in zip(self._in_types.items(), row, row_bases):
+                if r is None:
+                    blocks.append(coefficients.new_zeros(m_out * t_out.dim, m_in * t_in.dim))
+                    continue
+                o, _, _, k, _ = r
+                w = coefficients[o : o + m_out * m_in * k].view(m_out * m_in, k)
+                # (o i, k) @ (k, a b) → (o, i, a, b) → (o a, i b)
+                block = (w @ basis).view(m_out, m_in, t_out.dim, t_in.dim).transpose(1, 2)
+                blocks.append(block.reshape(m_out * t_out.dim, m_in * t_in.dim))
+            rows.append(blocks[0] if len(blocks) == 1 else torch.cat(blocks, dim=1))
+        weight = rows[0] if len(rows) == 1 else torch.cat(rows, dim=0)
+        if out_inv is not None:
+            weight = weight[out_inv]
+        if in_inv is not None:
+            weight = weight[:, in_inv]
+        return weight
+
+
+def _group_by_type(rho: Representation):
+    """Component types in order of first appearance with their counts, and the coordinate order
+    that puts copies of each type next to each other (None when it already is the layout)."""
+    types: OrderedDict[Representation, int] = OrderedDict()
+    coords: dict[Representation, list[np.ndarray]] = {}
+    for c, o in zip(rho.components, rho.offsets):
+        types[c] = types.get(c, 0) + 1
+        coords.setdefault(c, []).append(np.arange(o, o + c.dim))
+    perm = np.concatenate([np.concatenate(coords[t]) for t in types])
+    return types, (None if np.array_equal(perm, np.arange(rho.dim)) else perm)
+
+
+class Expandable(nn.Module):
+    """A module whose forward uses tensors expanded from its own parameters (see module docstring)."""
+
+    def _expand(self) -> tuple[torch.Tensor, ...]:
+        raise NotImplementedError
+
+    def expanded(self) -> tuple[torch.Tensor, ...]:
+        shared = self.__dict__.get("_shared")
+        if shared is not None:  # inside expand_once: one expansion for the whole block
+            if not shared:
+                shared.append(self._expand())
+            return shared[0]
+        params = list(self.parameters(recurse=False))
+        needs_grad = torch.is_grad_enabled() and any(p.requires_grad for p in params)
+        if self.training or needs_grad:
+            return self._expand()
+        key = tuple((p.data_ptr(), p._version, p.dtype, p.device) for p in params)
+        cache = self.__dict__.get("_eval_cache")
+        if cache is None or cache[0] != key:
+            with torch.no_grad():
+                cache = (key, self._expand())
+            self.__dict__["_eval_cache"] = cache
+        return cache[1]
+
+
+@contextlib.contextmanager
+def expand_once(module: nn.Module):
+    """Within the block, every equivariant layer of ``module`` expands its weights at most once.
+
+    Use it around a time loop: ``with expand_once(rssm): for t in range(T): ...``. The expanded
+    weights stay in the autograd graph, so ``loss.backward()`` after the block is correct. Do not
+    step an optimiser inside the block (the expansion would be stale).
+    """
+    layers = [m for m in module.modules() if isinstance(m, Expandable)]
+    previous = [m.__dict__.get("_shared") for m in layers]
+    for m, p in zip(layers, previous):
+        if p is None:
+            m.__dict__["_shared"] = []
+    try:
+        yield module
+    finally:
+        for m, p in zip(layers, previous):
+            m.__dict__["_shared"] = p

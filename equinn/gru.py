@@ -1,0 +1,55 @@
+"""The equivariant GRU cell of appendix C."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from groups import Representation
+
+from .linear import EquivariantLinear
+
+
+class EquivariantGRUCell(nn.Module):
+    """h' = GRU(x, h) with every gate an equivariant linear map (app. C, eq. 13; Cho et al. gating).
+
+    r = σ(W_ir x + W_hr h + b_r), z = σ(W_iz x + W_hz h + b_z),
+    n = tanh(W_in x + b_in + r ⊙ (W_hn h + b_hn)), h' = (1 − z) ⊙ n + z ⊙ h.
+
+    The gating is PyTorch's (so ``export()`` gives an ``nn.GRUCell`` and Dreamer+ with C_1 runs a
+    standard GRU); eq. 13's variant differs only in where r enters. The elementwise products and
+    activations are equivariant because ``rho_hidden`` must consist of permutation fields (regular,
+    trivial); ``rho_input`` may be any representation (an action's standard field, say).
+
+    Each call expands the gate weights once. In a time loop, wrap the loop in
+    ``with equinn.expand_once(cell):`` so they are expanded once per sequence, not per step.
+    """
+
+    def __init__(self, rho_input: Representation, rho_hidden: Representation, bias: bool = True):
+        super().__init__()
+        bad = sorted({c.name for c in rho_hidden.components if not c.is_permutation})
+        if bad:
+            raise ValueError(
+                "the GRU's gates act elementwise, which is equivariant only on permutation fields "
+                f"(trivial, regular); rho_hidden {rho_hidden} has {', '.join(bad)}"
+            )
+        self.rho_input, self.rho_hidden = rho_input, rho_hidden
+        gates = rho_hidden * 3  # [r; z; n], PyTorch's layout
+        self.input_gates = EquivariantLinear(rho_input, gates, bias=bias)
+        self.hidden_gates = EquivariantLinear(rho_hidden, gates, bias=bias)
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        w_ih, b_ih = self.input_gates.expanded()
+        w_hh, b_hh = self.hidden_gates.expanded()
+        return torch.gru_cell(x, h, w_ih, w_hh, b_ih, b_hh)
+
+    @torch.no_grad()
+    def export(self) -> nn.GRUCell:
+        w_ih, b_ih = self.input_gates._expand()
+        w_hh, b_hh = self.hidden_gates._expand()
+        out = nn.GRUCell(self.rho_input.dim, self.rho_hidden.dim, bias=b_ih is not None, device=w_ih.device, dtype=w_ih.dtype)
+        out.weight_ih.copy_(w_ih)
+        out.weight_hh.copy_(w_hh)
+        if b_ih is not None:
+            out.bias_ih.copy_(b_ih)
+            out.bias_hh.copy_(b_hh)
+        return out

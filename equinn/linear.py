@@ -1,0 +1,91 @@
+"""Equivariant linear maps: dense layers on vectors and 1×1 convolutions on feature maps (§4.1, app. C)."""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from groups import Representation
+
+from .expansion import BlockExpansion, Expandable
+
+
+class EquivariantLinear(Expandable):
+    """y = W x + b with ρ_out(g) W = W ρ_in(g) for all g, and b fixed by ρ_out.
+
+    Parameters are the coefficients of W in the intertwiner basis and of b in the basis of
+    Hom_G(trivial, ρ_out) — so the bias lives only on the output's trivial part (one scalar per
+    regular field, none on a standard field). Initialised so that unit-variance inputs give
+    unit-variance outputs (times ``gain``); the bias starts at zero.
+    """
+
+    def __init__(self, rho_in: Representation, rho_out: Representation, bias: bool = True, gain: float = 1.0):
+        super().__init__()
+        self.rho_in, self.rho_out = rho_in, rho_out
+        self.weight_expansion = BlockExpansion(rho_in, rho_out)
+        self.coefficients = nn.Parameter(torch.empty(self.weight_expansion.n_coefficients))
+        self.bias_expansion = BlockExpansion(rho_out.group.trivial, rho_out) if bias else None
+        n_bias = self.bias_expansion.n_coefficients if bias else 0
+        self.bias_coefficients = nn.Parameter(torch.zeros(n_bias)) if n_bias else None
+        self.gain = gain
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        std = torch.as_tensor(self.weight_expansion.init_std, dtype=self.coefficients.dtype)
+        with torch.no_grad():
+            self.coefficients.copy_(torch.randn(len(std), dtype=std.dtype) * std * self.gain)
+            if self.bias_coefficients is not None:
+                self.bias_coefficients.zero_()
+
+    def _expand(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        weight = self.weight_expansion(self.coefficients)
+        bias = None
+        if self.bias_coefficients is not None:
+            bias = self.bias_expansion(self.bias_coefficients)[:, 0]
+        return weight, bias
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check_features(x.shape[-1] if x.dim() else 0)
+        weight, bias = self.expanded()
+        return F.linear(x, weight, bias)
+
+    def _check_features(self, n: int) -> None:
+        if n != self.rho_in.dim:
+            raise ValueError(f"{type(self).__name__} expects {self.rho_in.dim} input features ({self.rho_in}), got {n}")
+
+    @torch.no_grad()
+    def export(self) -> nn.Linear:
+        """A plain ``nn.Linear`` with the current expanded weights: identical outputs, no equivariance overhead."""
+        weight, bias = self._expand()
+        out = nn.Linear(self.rho_in.dim, self.rho_out.dim, bias=bias is not None, device=weight.device, dtype=weight.dtype)
+        out.weight.copy_(weight)
+        if bias is not None:
+            out.bias.copy_(bias)
+        return out
+
+    def extra_repr(self) -> str:
+        return f"{self.rho_in} → {self.rho_out}, coefficients={self.weight_expansion.n_coefficients}"
+
+
+class EquivariantConv1x1(EquivariantLinear):
+    """The same map applied at every pixel of a (B, C, H, W) feature map.
+
+    Equivariant under g acting on both the channels and the pixels, (g·x)(p) = ρ(g) x(g⁻¹p)
+    (:func:`groups.transform_image`): a 1×1 kernel does not mix pixels, so moving them commutes.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check_features(x.shape[-3] if x.dim() >= 3 else 0)
+        weight, bias = self.expanded()
+        return F.conv2d(x, weight[:, :, None, None], bias)
+
+    @torch.no_grad()
+    def export(self) -> nn.Conv2d:
+        weight, bias = self._expand()
+        out = nn.Conv2d(
+            self.rho_in.dim, self.rho_out.dim, 1, bias=bias is not None, device=weight.device, dtype=weight.dtype
+        )
+        out.weight.copy_(weight[:, :, None, None])
+        if bias is not None:
+            out.bias.copy_(bias)
+        return out

@@ -1,0 +1,31 @@
+"""Group theory for planar symmetries: C_n, D_n, their representations and equivariant maps.
+
+>>> from groups import D
+>>> G = D(4)
+>>> rho = G.regular * 2 + G.standard
+>>> rho.dim, len(intertwiner_basis(G.standard, rho))
+(18, 5)
+"""
+from .group import C, D, Group, GroupElement, cyclic_group, dihedral_group
+from .image import EXACT_IMAGE_ORDERS, check_image_group, transform_image
+from .intertwiner import component_basis, intertwiner_basis, intertwiner_dim
+from .representation import Representation, character_inner, direct_sum, endomorphism_dim
+
+__all__ = [
+    "C",
+    "D",
+    "Group",
+    "GroupElement",
+    "cyclic_group",
+    "dihedral_group",
+    "Representation",
+    "direct_sum",
+    "character_inner",
+    "endomorphism_dim",
+    "intertwiner_basis",
+    "intertwiner_dim",
+    "component_basis",
+    "transform_image",
+    "check_image_group",
+    "EXACT_IMAGE_ORDERS",
+]

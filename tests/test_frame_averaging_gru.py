@@ -1,0 +1,89 @@
+"""Frame averaging of arbitrary CNNs (eq. 5) and the equivariant GRU over sequences (app. C)."""
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+from torch import nn
+
+from equinn import EquivariantGRUCell, FrameAveraging, expand_once
+from groups import C, D, transform_image
+from strategies import act, assert_close_equivariant, dtypes, elements, groups_, image_groups, representations
+
+
+def random_cnn(fields: int, channels: int = 3) -> nn.Module:
+    """Deliberately non-equivariant: strided, padded, asymmetric kernels, BatchNorm, a dense head."""
+    return nn.Sequential(
+        nn.Conv2d(channels, 6, 3, stride=2, padding=1), nn.BatchNorm2d(6), nn.ReLU(),
+        nn.Conv2d(6, 8, (3, 2)), nn.ELU(), nn.Flatten(), nn.LazyLinear(fields),
+    )
+
+
+@given(image_groups(), st.data(), dtypes, st.booleans())
+def test_frame_averaging_is_exact_for_any_cnn(G, data, dtype, train):
+    fields = data.draw(st.integers(1, 5))
+    fa = FrameAveraging(random_cnn(fields), G, fields)
+    obs = torch.randn(4, 3, 12, 12, dtype=dtype)
+    fa.encoder(obs[:1].float())  # materialise the lazy layer
+    fa = fa.to(dtype).train(train)
+    g = data.draw(elements(G))
+    with torch.no_grad():
+        lhs = fa(transform_image(g, obs))
+        rhs = act(fa.rho_out, g, fa(obs))
+    assert lhs.shape == (4, fields * G.order)
+    assert_close_equivariant(lhs, rhs, f"g={g}")
+
+
+def test_frame_averaging_errors():
+    with pytest.raises(ValueError, match="does not map a square pixel grid"):
+        FrameAveraging(random_cnn(4), C(8), 4)
+    fa = FrameAveraging(nn.Sequential(nn.Flatten(), nn.LazyLinear(5)), D(1), 4)
+    with pytest.raises(ValueError, match=r"must output \(batch, 4\) features"):
+        fa(torch.randn(2, 3, 8, 8))
+
+
+@given(groups_(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+def test_gru_equivariant_over_sequences(G, data, dtype, mode):
+    rho_x = data.draw(representations(G, max_components=3))
+    rho_h = data.draw(representations(G, permutation_only=True, max_components=3))
+    cell = EquivariantGRUCell(rho_x, rho_h).to(dtype)
+    with torch.no_grad():
+        for p in cell.parameters():
+            p.normal_()
+    cell.train(mode == "train")
+    f = cell.export() if mode == "export" else cell
+    T, B = 6, 3
+    xs = torch.randn(T, B, rho_x.dim, dtype=dtype)
+    h0 = torch.randn(B, rho_h.dim, dtype=dtype)
+    g = data.draw(elements(G))
+
+    def unroll(xs, h):
+        out = []
+        with torch.no_grad(), expand_once(f):
+            for x in xs:
+                h = f(x, h)
+                out.append(h)
+        return torch.stack(out)
+
+    lhs = unroll(act(rho_x, g, xs), act(rho_h, g, h0))
+    rhs = act(rho_h, g, unroll(xs, h0))
+    assert_close_equivariant(lhs, rhs, f"g={g}")
+
+
+def test_gru_export_and_gradients():
+    G = D(2)
+    cell = EquivariantGRUCell(G.standard + G.trivial, G.regular * 3)
+    x, h = torch.randn(4, 3), torch.randn(4, 12)
+    plain = cell.export()
+    assert isinstance(plain, nn.GRUCell)
+    assert torch.equal(plain(x, h), cell(x, h))
+    with expand_once(cell):
+        for _ in range(3):
+            h = cell(x, h)
+    (h * torch.randn_like(h)).sum().backward()
+    for name, p in cell.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
+
+
+def test_gru_refuses_hidden_fields_without_pointwise_gates():
+    with pytest.raises(ValueError, match="permutation fields.*standard"):
+        EquivariantGRUCell(D(4).regular, D(4).regular + D(4).standard)

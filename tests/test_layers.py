@@ -1,0 +1,110 @@
+"""Nonlinearities, LayerNorm, pooling, the invariant projection and the MLP builder."""
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from equinn import (
+    EquivariantLayerNorm, EquivariantMLP, GroupPooling, InvariantProjection, NormNonlinearity, PointwiseNonlinearity,
+)
+from groups import C, D
+from strategies import act, assert_close_equivariant, dtypes, elements, groups_, representations
+
+
+def _perturb(module):
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(torch.randn_like(p))
+
+
+def _check(module, rho_in, rho_out, g, dtype, batch=6):
+    x = torch.randn(batch, rho_in.dim, dtype=dtype) * 2
+    with torch.no_grad():
+        assert_close_equivariant(module(act(rho_in, g, x)), act(rho_out, g, module(x)), f"{module.__class__.__name__} g={g}")
+
+
+@given(groups_(), st.data(), dtypes)
+def test_pointwise_nonlinearity(G, data, dtype):
+    rho = data.draw(representations(G, permutation_only=True))
+    _check(PointwiseNonlinearity(rho, torch.nn.ELU()), rho, rho, data.draw(elements(G)), dtype)
+
+
+@given(groups_(), st.data(), dtypes)
+def test_norm_nonlinearity(G, data, dtype):
+    rho = data.draw(representations(G))
+    module = NormNonlinearity(rho).to(dtype)
+    _perturb(module)
+    _check(module, rho, rho, data.draw(elements(G)), dtype)
+
+
+@given(groups_(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+def test_layer_norm(G, data, dtype, mode):
+    rho = data.draw(representations(G, permutation_only=(mode == "export")))
+    module = EquivariantLayerNorm(rho).to(dtype)
+    _perturb(module)
+    module.train(mode == "train")
+    f = module.export() if mode == "export" else module
+    _check(f, rho, rho, data.draw(elements(G)), dtype)
+
+
+def test_layer_norm_ties_gain_and_equals_layernorm_on_permutation_fields():
+    G = D(4)
+    rho = G.regular * 3 + G.trivial * 2
+    norm = EquivariantLayerNorm(rho)
+    assert norm.gain.numel() == 5 and norm.bias_coefficients.numel() == 5
+    _perturb(norm)
+    x = torch.randn(4, rho.dim)
+    plain = norm.export()
+    assert isinstance(plain, torch.nn.LayerNorm)
+    assert torch.equal(plain(x), norm(x))
+    with pytest.raises(ValueError, match="non-permutation fields"):
+        EquivariantLayerNorm(G.standard + G.regular).export()
+
+
+@given(groups_(), st.data(), dtypes)
+def test_group_pooling_is_invariant(G, data, dtype):
+    rho = G.regular * data.draw(st.integers(1, 4))
+    reduce = data.draw(st.sampled_from(["max", "mean"]))
+    _check(GroupPooling(rho, reduce), rho, G.trivial * len(rho.components), data.draw(elements(G)), dtype)
+
+
+@given(groups_(), st.data(), dtypes)
+def test_invariant_projection(G, data, dtype):
+    rho = data.draw(representations(G)) + G.trivial
+    proj = InvariantProjection(rho)
+    assert proj.rho_out.dim == rho.multiplicities()[G.trivial]
+    _check(proj, rho, proj.rho_out, data.draw(elements(G)), dtype)
+
+
+@given(groups_(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+def test_mlp(G, data, dtype, mode):
+    rho_in, rho_out = data.draw(representations(G)), data.draw(representations(G))
+    mlp = EquivariantMLP(rho_in, rho_out, hidden=G.regular * 3, layers=data.draw(st.integers(0, 2))).to(dtype)
+    _perturb(mlp)
+    mlp.train(mode == "train")
+    f = mlp.export() if mode == "export" else mlp
+    _check(f, rho_in, rho_out, data.draw(elements(G)), dtype)
+
+
+def test_mlp_export_identical_and_gradients_reach_every_parameter():
+    G = D(2)
+    mlp = EquivariantMLP(G.standard + G.trivial, G.regular * 2 + G.irrep(1, 0), hidden=G.regular * 4, layers=2)
+    x = torch.randn(5, 3)
+    assert torch.equal(mlp.export()(x), mlp(x))
+    norm_nl = NormNonlinearity(G.regular * 2 + G.irrep(1, 0))
+    (norm_nl(mlp(x)) * torch.randn(5, 9)).sum().backward()
+    for name, p in [*mlp.named_parameters(), *norm_nl.named_parameters()]:
+        assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
+
+
+def test_bad_construction_names_the_problem():
+    with pytest.raises(ValueError, match="permutation fields.*standard"):
+        PointwiseNonlinearity(D(4).standard + D(4).regular)
+    with pytest.raises(ValueError, match="permutation fields"):
+        EquivariantMLP(D(4).regular, D(4).regular, hidden=D(4).standard * 4)
+    with pytest.raises(ValueError, match="pools regular fields"):
+        GroupPooling(C(4).regular + C(4).trivial)
+    with pytest.raises(ValueError, match="no invariant subspace"):
+        InvariantProjection(C(4).standard)
+    with pytest.raises(TypeError, match="groups.Representation"):
+        EquivariantLayerNorm(32)
