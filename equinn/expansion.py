@@ -100,7 +100,8 @@ class BlockExpansion:
             weight = weight[out_inv]
         if in_inv is not None:
             weight = weight[:, in_inv]
-        return weight
+        # Contiguous, so F.linear takes the same kernel as for an exported nn.Linear (identical floats).
+        return weight.contiguous()
 
 
 def _group_by_type(rho: Representation):

@@ -6,8 +6,9 @@ from hypothesis import strategies as st
 
 from groups import C, D, direct_sum
 
-# (rtol, atol) of the equivariance checks: float64 proves exactness, float32 sits at rounding level.
-TOLERANCE = {torch.float64: (1e-12, 1e-12), torch.float32: (1e-6, 1e-6)}
+# Relative tolerance of the equivariance checks: float64 proves exactness (1e-12), float32 must sit
+# at rounding level (1e-6 ≈ √n·eps for the widths drawn here).
+TOLERANCE = {torch.float64: 1e-12, torch.float32: 1e-6}
 dtypes = st.sampled_from([torch.float32, torch.float64])
 
 
@@ -46,8 +47,11 @@ def act(rho, g, x: torch.Tensor) -> torch.Tensor:
     return x @ matrix(rho, g, x).T
 
 
-def assert_close_equivariant(lhs: torch.Tensor, rhs: torch.Tensor, what: str = "") -> None:
-    rtol, atol = TOLERANCE[rhs.dtype]
+def assert_close_equivariant(lhs: torch.Tensor, rhs: torch.Tensor, x: torch.Tensor, what: str = "") -> None:
+    """‖lhs − rhs‖ ≤ rtol·‖rhs‖ + atol with the tiny atol = rtol·‖x‖: rounding relative to the input's
+    scale, which matters only where f(x) ≈ 0 (e.g. an invariant input mapped to a field with no
+    trivial part: exactly zero in exact arithmetic, ~eps·‖x‖ in floating point)."""
+    rtol = TOLERANCE[rhs.dtype]
     err = (lhs - rhs).norm().item()
-    bound = rtol * rhs.norm().item() + atol
+    bound = rtol * (rhs.norm().item() + x.norm().item())
     assert err <= bound, f"{what}: equivariance error {err:.3e} > {bound:.3e} (‖f‖ = {rhs.norm().item():.3e})"

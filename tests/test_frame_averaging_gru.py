@@ -30,7 +30,7 @@ def test_frame_averaging_is_exact_for_any_cnn(G, data, dtype, train):
         lhs = fa(transform_image(g, obs))
         rhs = act(fa.rho_out, g, fa(obs))
     assert lhs.shape == (4, fields * G.order)
-    assert_close_equivariant(lhs, rhs, f"g={g}")
+    assert_close_equivariant(lhs, rhs, obs, f"g={g}")
 
 
 def test_frame_averaging_errors():
@@ -66,7 +66,7 @@ def test_gru_equivariant_over_sequences(G, data, dtype, mode):
 
     lhs = unroll(act(rho_x, g, xs), act(rho_h, g, h0))
     rhs = act(rho_h, g, unroll(xs, h0))
-    assert_close_equivariant(lhs, rhs, f"g={g}")
+    assert_close_equivariant(lhs, rhs, torch.cat([xs.flatten(), h0.flatten()]), f"g={g}")
 
 
 def test_gru_export_and_gradients():

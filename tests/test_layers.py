@@ -20,7 +20,7 @@ def _perturb(module):
 def _check(module, rho_in, rho_out, g, dtype, batch=6):
     x = torch.randn(batch, rho_in.dim, dtype=dtype) * 2
     with torch.no_grad():
-        assert_close_equivariant(module(act(rho_in, g, x)), act(rho_out, g, module(x)), f"{module.__class__.__name__} g={g}")
+        assert_close_equivariant(module(act(rho_in, g, x)), act(rho_out, g, module(x)), x, f"{module.__class__.__name__} g={g}")
 
 
 @given(groups_(), st.data(), dtypes)

@@ -27,7 +27,7 @@ def test_linear_equivariance(G, data, dtype, mode):
     x = torch.randn(7, rho_in.dim, dtype=dtype)
     g = data.draw(elements(G))
     with torch.no_grad():
-        assert_close_equivariant(f(act(rho_in, g, x)), act(rho_out, g, f(x)), f"{rho_in}→{rho_out}, g={g}")
+        assert_close_equivariant(f(act(rho_in, g, x)), act(rho_out, g, f(x)), x, f"{rho_in}→{rho_out}, g={g}")
 
 
 @given(image_groups(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
@@ -42,7 +42,7 @@ def test_conv1x1_equivariance_moves_pixels_too(G, data, dtype, mode):
     with torch.no_grad():
         lhs = f(transform_image(g, x, rho_in))
         rhs = transform_image(g, f(x), rho_out)
-    assert_close_equivariant(lhs, rhs, f"g={g}")
+    assert_close_equivariant(lhs, rhs, x, f"g={g}")
 
 
 @given(groups_(), st.data())

@@ -1,0 +1,144 @@
+"""Speed of the equivariant layers against plain torch on the same dimensions (issue 2 targets).
+
+    python benchmarks/equinn_speed.py            # prints the table, writes benchmarks/results/equinn_speed.md
+
+Measurements alternate between the two contenders round by round (so drift in the machine's speed
+hits both alike) and report medians; ratios are equivariant / plain.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from equinn import EquivariantGRUCell, EquivariantLinear, expand_once
+from groups import D
+
+
+def paired(a, b, rounds: int, warmup: int = 3):
+    for _ in range(warmup):
+        a(), b()
+    ta, tb = [], []
+    for _ in range(rounds):
+        for f, ts in ((a, ta), (b, tb)):
+            t = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t)
+    return statistics.median(ta), statistics.median(tb)
+
+
+def bench_linear(rounds: int):
+    G = D(4)
+    rho = G.regular * 64  # 512 → 512
+    equi, plain = EquivariantLinear(rho, rho), torch.nn.Linear(512, 512)
+    x = torch.randn(1024, 512, requires_grad=True)
+
+    def step(layer):
+        def f():
+            layer(x).sum().backward()
+        return f
+
+    train = paired(step(equi), step(plain), rounds)
+    equi.eval(), plain.eval()
+    with torch.no_grad():
+        evaluation = paired(lambda: equi(x), lambda: plain(x), rounds)
+    return train, evaluation
+
+
+def bench_gru(rounds: int):
+    G = D(4)
+    rho = G.regular * 32  # 256-dim input and hidden state
+    equi, plain = EquivariantGRUCell(rho, rho), torch.nn.GRUCell(256, 256)
+    xs, h0 = torch.randn(64, 16, 256), torch.randn(16, 256)
+
+    def unroll(cell):
+        def f():
+            h = h0
+            with expand_once(cell):  # a no-op for nn.GRUCell
+                for x in xs:
+                    h = cell(x, h)
+            h.sum().backward()
+        return f
+
+    return paired(unroll(equi), unroll(plain), rounds)
+
+
+def bench_construction(rounds: int):
+    rho = D(4).regular * 64
+    EquivariantLinear(rho, rho)  # warm the per-process basis cache
+    times = []
+    for _ in range(rounds):
+        t = time.perf_counter()
+        EquivariantLinear(rho, rho)
+        times.append(time.perf_counter() - t)
+    cold = subprocess.run(
+        [sys.executable, "-c", "import time, torch, numpy, equinn, groups; rho = groups.D(4).regular * 64; "
+         "t = time.perf_counter(); equinn.EquivariantLinear(rho, rho); print(time.perf_counter() - t)"],
+        capture_output=True, text=True, check=True,
+    )
+    return statistics.median(times), float(cold.stdout.strip())
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, Python {platform.python_version()}"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=60)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "equinn_speed.md")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+
+    (lin_e, lin_p), (ev_e, ev_p) = bench_linear(args.rounds)
+    gru_e, gru_p = bench_gru(max(10, args.rounds // 3))
+    warm, cold = bench_construction(args.rounds)
+    rows = [
+        ("EquivariantLinear D_4, 64 regular fields (512→512), batch 1024, forward+backward",
+         f"{lin_e * 1e3:.2f} ms", f"{lin_p * 1e3:.2f} ms (nn.Linear)", lin_e / lin_p, "≤ 1.10×"),
+        ("same layer, eval forward (expanded weight cached)",
+         f"{ev_e * 1e3:.2f} ms", f"{ev_p * 1e3:.2f} ms (nn.Linear)", ev_e / ev_p, "≤ 1.02×"),
+        ("EquivariantGRUCell D_4, 32 regular fields (256), T=64, batch 16, forward+backward",
+         f"{gru_e * 1e3:.1f} ms", f"{gru_p * 1e3:.1f} ms (nn.GRUCell loop)", gru_e / gru_p, "≤ 1.15×"),
+    ]
+    ok = [lin_e / lin_p <= 1.10, ev_e / ev_p <= 1.02, gru_e / gru_p <= 1.15, warm <= 5e-3]
+    lines = [
+        f"# equinn speed — {datetime.date.today().isoformat()}",
+        "",
+        f"Machine: {machine()}. Command: `python benchmarks/equinn_speed.py --rounds {args.rounds}`.",
+        "",
+        "| layer | equivariant | plain torch | ratio | target |",
+        "|---|---|---|---|---|",
+        *[f"| {name} | {e} | {p} | {r:.3f}× | {t} |" for name, e, p, r, t in rows],
+        f"| construction of that linear layer (basis cache warm / first in a fresh process) | "
+        f"{warm * 1e3:.2f} ms / {cold * 1e3:.1f} ms | | | ≤ 5 ms |",
+        "",
+        "All targets met." if all(ok) else "Targets missed: " + ", ".join(
+            name for name, good in zip(["linear train", "linear eval", "GRU", "construction"], ok) if not good),
+    ]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    return 0 if all(ok) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
