@@ -102,6 +102,20 @@ class Group:
             raise ValueError(f"{self} has no element with reflection={reflection!r}")
         return self.elements[rotation % self.n + self.n * reflection]
 
+    def embedding(self, subgroup: "Group") -> tuple[GroupElement, ...]:
+        """The image in this group of each element of ``subgroup``: r_H ↦ r^(n/m), f ↦ f.
+
+        C_m and D_m embed this way in D_n (and C_m in C_n) when m divides n — e.g. D_1 = {e, f} and
+        C_2 = {e, r} in D_2, and the trivial group C_1 in every group.
+        """
+        m = subgroup.n
+        if self.n % m or (subgroup.dihedral and not self.dihedral):
+            valid = sorted({f"C_{d}" for d in range(1, self.n + 1) if self.n % d == 0}
+                           | ({f"D_{d}" for d in range(1, self.n + 1) if self.n % d == 0} if self.dihedral else set()))
+            raise ValueError(f"{subgroup} is not a subgroup of {self}; its subgroups here are {', '.join(valid)}")
+        step = self.n // m
+        return tuple(self.element(h.rotation * step, h.reflection) for h in subgroup.elements)
+
     # -- representations (defined in groups.representation, cached per group) -----------------
     @functools.cached_property
     def trivial(self):

@@ -53,5 +53,5 @@ def transform_image(g: GroupElement, x, rho: Representation | None = None):
             else:
                 import torch
 
-                x = torch.einsum("ij,...jhw->...ihw", torch.as_tensor(m, dtype=x.dtype, device=x.device), x)
+                x = torch.einsum("ij,...jhw->...ihw", torch.tensor(m, dtype=x.dtype, device=x.device), x)
     return np.ascontiguousarray(x) if is_numpy else x

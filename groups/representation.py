@@ -119,6 +119,15 @@ class Representation:
 
     __rmul__ = __mul__
 
+    def restrict(self, subgroup: Group) -> "Representation":
+        """The same matrices on the elements of ``subgroup`` (see :meth:`Group.embedding`)."""
+        if subgroup is self.group:
+            return self
+        index = [g.index for g in self.group.embedding(subgroup)]
+        if len(self.components) > 1:
+            return direct_sum(*(c.restrict(subgroup) for c in self.components))
+        return Representation(subgroup, self.matrices[index], f"{self.name}|{subgroup}")
+
     # -- irreducible content ---------------------------------------------------------------------
     def multiplicities(self) -> dict["Representation", int]:
         """Multiplicity of each irrep by characters, m(ψ) = ⟨χ_ρ, χ_ψ⟩ / ⟨χ_ψ, χ_ψ⟩."""

@@ -39,7 +39,7 @@ def elements(group):
 
 
 def matrix(rho, g, like: torch.Tensor) -> torch.Tensor:
-    return torch.as_tensor(rho(g), dtype=like.dtype, device=like.device)
+    return torch.tensor(rho(g), dtype=like.dtype, device=like.device)
 
 
 def act(rho, g, x: torch.Tensor) -> torch.Tensor:

@@ -143,3 +143,23 @@ def test_errors_name_what_is_wrong():
         C(0)
     with pytest.raises(ValueError, match="no irrep"):
         D(4).irrep(2, 2)
+
+
+@given(groups_(), st.data())
+def test_subgroup_embedding_and_restriction(G, data):
+    divisors = [m for m in range(1, G.n + 1) if G.n % m == 0]
+    m = data.draw(st.sampled_from(divisors))
+    H = data.draw(st.sampled_from([C(m), D(m)] if G.dihedral else [C(m)]))
+    emb = G.embedding(H)
+    for a, b in itertools.product(H.elements, repeat=2):
+        assert emb[(a * b).index] == emb[a.index] * emb[b.index]  # a homomorphism
+    rho = data.draw(representations(G, max_components=2))
+    res = rho.restrict(H)  # validated as a representation of H on construction
+    assert res.group is H and res.dim == rho.dim
+    for h in H.elements:
+        np.testing.assert_array_equal(res(h), rho(emb[h.index]))
+
+
+def test_bad_subgroup_names_valid_ones():
+    with pytest.raises(ValueError, match="not a subgroup of D_2; its subgroups here are C_1, C_2, D_1, D_2"):
+        D(2).embedding(D(4))
