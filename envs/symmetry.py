@@ -37,7 +37,7 @@ class Symmetry:
         for key, value in obs.items():
             rho = self.observation[key]
             if value.ndim == 3:
-                out[key] = transform_image(g, value, None if _is_identity(rho) else rho)
+                out[key] = transform_image(g, value, rho)
             else:
                 out[key] = value @ rho(g).T.astype(value.dtype)
         return out
@@ -51,7 +51,3 @@ class Symmetry:
         return Symmetry(
             subgroup, self.action.restrict(subgroup), {k: r.restrict(subgroup) for k, r in self.observation.items()}, state
         )
-
-
-def _is_identity(rho: Representation) -> bool:
-    return bool(np.all(rho.matrices == np.eye(rho.dim)))

@@ -6,7 +6,7 @@
 >>> rho.dim, len(intertwiner_basis(G.standard, rho))
 (18, 5)
 """
-from .group import C, D, Group, GroupElement, cyclic_group, dihedral_group
+from .group import C, D, Group, GroupElement, cyclic_group, dihedral_group, group_from_name
 from .image import EXACT_IMAGE_ORDERS, check_image_group, transform_image
 from .intertwiner import component_basis, intertwiner_basis, intertwiner_dim
 from .representation import Representation, character_inner, direct_sum, endomorphism_dim
@@ -18,6 +18,7 @@ __all__ = [
     "GroupElement",
     "cyclic_group",
     "dihedral_group",
+    "group_from_name",
     "Representation",
     "direct_sum",
     "character_inner",

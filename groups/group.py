@@ -172,3 +172,11 @@ def dihedral_group(n: int) -> Group:
 
 C = cyclic_group
 D = dihedral_group
+
+
+def group_from_name(name: str) -> Group:
+    """``"C_4"`` → C(4), ``"D_1"`` → D(1) (also accepts ``"C4"``, ``"d2"``)."""
+    text = str(name).strip().upper().replace("_", "")
+    if len(text) >= 2 and text[0] in "CD" and text[1:].isdigit() and int(text[1:]) >= 1:
+        return (C if text[0] == "C" else D)(int(text[1:]))
+    raise ValueError(f"unknown group {name!r}: write C_n or D_n with n >= 1, e.g. C_1, C_4, D_1, D_2")

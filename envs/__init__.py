@@ -1,0 +1,49 @@
+"""Pixel-based control tasks, each declaring its symmetry (see :mod:`envs.symmetry`).
+
+>>> import envs
+>>> env = envs.make("cartpole_swingup")          # a gymnasium.Env             # doctest: +SKIP
+>>> env.unwrapped.symmetry.group                                               # doctest: +SKIP
+D_1
+
+Families register their tasks here; each family module exposes ``TASKS`` (names, importable without
+the simulator) and ``make(task, symmetry_group, **options)``.
+"""
+from __future__ import annotations
+
+import importlib
+
+from groups import Group, group_from_name
+
+from .symmetry import Symmetry
+
+FAMILIES = ("envs.dmc", "envs.manipulation")
+
+
+class UserError(ValueError):
+    """A mistake in what the user asked for (unknown task, bad option): command lines print it in one line."""
+
+
+def tasks() -> dict[str, str]:
+    """Every task name and the family module that provides it."""
+    out = {}
+    for family in FAMILIES:
+        for name in importlib.import_module(family).TASKS:
+            out[name] = family
+    return out
+
+
+def make(task: str, group: str | Group | None = None, **options):
+    """Build ``task`` as a gymnasium.Env. ``group`` restricts its declared symmetry to a subgroup
+    (``"C_1"`` gives the non-equivariant view); default: the task's own group."""
+    family = tasks().get(task)
+    if family is None:
+        raise UserError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(tasks()))}")
+    if isinstance(group, str):
+        try:
+            group = group_from_name(group)
+        except ValueError as e:
+            raise UserError(str(e)) from None
+    return importlib.import_module(family).make(task, group, **options)
+
+
+__all__ = ["make", "tasks", "Symmetry", "UserError", "FAMILIES"]
