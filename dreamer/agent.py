@@ -1,0 +1,78 @@
+"""The three agents from one switch (§5): EquiDreamer, Dreamer+ and DreamerV3.
+
+| agent        | group             | observation model                                        |
+|--------------|-------------------|----------------------------------------------------------|
+| equidreamer  | the task's group  | predict the frozen encoder's frame-averaged embedding    |
+| dreamer_plus | C_1 (none)        | the same, without equivariance (the paper's ablation)    |
+| dreamerv3    | C_1 (none)        | CNN encoder trained end-to-end, image reconstruction     |
+
+All three are the same classes; the group and the observation model are the only differences.
+Latents are Gaussian for all three (the paper's choice, app. D.1), so the DreamerV3 baseline
+differs from EquiDreamer only in what the paper changes: pixels and image reconstruction.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from envs.symmetry import Symmetry
+from groups import C
+
+from .actor_critic import ActorCritic
+from .config import AGENTS, ModelConfig
+from .rssm import State
+from .world_model import WorldModel
+
+
+class Agent(nn.Module):
+    def __init__(self, kind: str, symmetry: Symmetry, cfg: ModelConfig = ModelConfig(),
+                 embed_fields: int = 512, image_shape: tuple[int, int, int] = (3, 64, 64)):
+        super().__init__()
+        if kind not in AGENTS:
+            raise ValueError(f"unknown agent {kind!r}; valid: {', '.join(AGENTS)}")
+        self.kind, self.cfg = kind, cfg
+        self.symmetry = symmetry if kind == "equidreamer" else symmetry.restrict(C(1))
+        G = self.symmetry.group
+        rho_action = self.symmetry.action
+        if kind == "dreamerv3":
+            self.world_model = WorldModel(G, rho_action, "image", cfg, image_shape=image_shape)
+        else:
+            self.world_model = WorldModel(G, rho_action, "embedding", cfg, rho_embed=G.regular * embed_fields)
+        self.actor_critic = ActorCritic(self.world_model.rho_feat, rho_action, self.world_model.rho_hidden, cfg)
+        self.model_opt = torch.optim.Adam(self.world_model.parameters(), lr=cfg.model_lr)
+        self.actor_opt = torch.optim.Adam(self.actor_critic.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.actor_critic.critic.parameters(), lr=cfg.critic_lr)
+
+    def parameter_counts(self) -> dict[str, int]:
+        """Weights per module, as in the paper's table 1."""
+        count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
+        return {"model": count(self.world_model), "actor": count(self.actor_critic.actor),
+                "critic": count(self.actor_critic.critic)}
+
+    def train_world_model(self, batch: dict) -> tuple[dict, State]:
+        loss, metrics, post = self.world_model.loss(batch)
+        self.model_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        metrics["grad_norm/world_model"] = nn.utils.clip_grad_norm_(self.world_model.parameters(), self.cfg.model_clip)
+        self.model_opt.step()
+        return metrics, post
+
+    def train_actor_critic(self, post: State) -> dict:
+        """One update from imagination out of every posterior state of the batch."""
+        actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten())
+        self.actor_opt.zero_grad(set_to_none=True)
+        self.critic_opt.zero_grad(set_to_none=True)
+        (actor_loss + critic_loss).backward()
+        ac = self.actor_critic
+        metrics["grad_norm/actor"] = nn.utils.clip_grad_norm_(ac.actor.parameters(), self.cfg.ac_clip)
+        metrics["grad_norm/critic"] = nn.utils.clip_grad_norm_(ac.critic.parameters(), self.cfg.ac_clip)
+        self.actor_opt.step()
+        self.critic_opt.step()
+        ac.update_slow_critic()
+        return metrics
+
+    def train_step(self, batch: dict) -> dict:
+        """Algorithm 1's update: fit the world model, then the actor and critic on its rollouts."""
+        metrics, post = self.train_world_model(batch)
+        metrics.update(self.train_actor_critic(post.detach()))
+        return metrics

@@ -1,0 +1,152 @@
+"""The equivariant recurrent state-space model (§4.1, fig. 3).
+
+h_t = f(h_{t-1}, z_{t-1}, a_{t-1})   equivariant GRU (app. C)
+z_t ~ q(z_t | h_t, e_t)              posterior, Gaussian with mean and std in ρ_r (eq. 6)
+ẑ_t ~ p(ẑ_t | h_t)                   prior, the same form
+
+h, z, their means and stds are regular fields; the action enters through the task's ρ_a and the
+embedding e_t through ρ_e. Every map is equivariant, so with the trivial group C_1 this *is* the
+plain RSSM of Dreamer+ — one code path.
+
+Layout for speed: the parts of a layer that do not depend on the recurrence (the embedding's and
+the action's contribution, the prior over all posterior states) are computed for the whole
+sequence at once; inside the time loop only the GRU, the posterior's h-part and the z-input run,
+with weights expanded once per sequence (``equinn.expand_once``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from equinn import EquivariantGRUCell, EquivariantLayerNorm, EquivariantLinear, EquivariantMLP, expand_once
+from groups import Representation
+
+
+@dataclass
+class State:
+    """A batch of latent states: deterministic h, stochastic z and the Gaussian that z came from."""
+
+    h: torch.Tensor
+    z: torch.Tensor
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    @property
+    def feat(self) -> torch.Tensor:
+        """[h, z], in ρ_h ⊕ ρ_z: the input of every head, the actor and the critic."""
+        return torch.cat([self.h, self.z], -1)
+
+    def detach(self) -> "State":
+        return State(*(t.detach() for t in (self.h, self.z, self.mean, self.std)))
+
+    def flatten(self) -> "State":
+        """(T, B, …) → (T·B, …): every posterior state becomes a start of imagination."""
+        return State(*(t.flatten(0, 1) for t in (self.h, self.z, self.mean, self.std)))
+
+
+def stack(states: list[State]) -> State:
+    return State(*(torch.stack(ts) for ts in zip(*((s.h, s.z, s.mean, s.std) for s in states))))
+
+
+class RSSM(nn.Module):
+    def __init__(
+        self,
+        rho_action: Representation,
+        rho_embed: Representation,
+        rho_deter: Representation,
+        rho_stoch: Representation,
+        rho_hidden: Representation,
+        min_std: float = 0.1,
+    ):
+        super().__init__()
+        self.rho_action, self.rho_embed = rho_action, rho_embed
+        self.rho_deter, self.rho_stoch = rho_deter, rho_stoch
+        self.rho_feat = rho_deter + rho_stoch
+        self.min_std = min_std
+        # input of the GRU: [z_{t-1}, a_{t-1}] → hidden (two linears = one on the concatenation)
+        self.img_in_z = EquivariantLinear(rho_stoch, rho_hidden, bias=False)
+        self.img_in_a = EquivariantLinear(rho_action, rho_hidden, bias=False)
+        self.img_in_norm = EquivariantLayerNorm(rho_hidden)
+        self.gru = EquivariantGRUCell(rho_hidden, rho_deter)
+        # prior p(z_t | h_t) and posterior q(z_t | h_t, e_t): hidden layer, then mean and std fields
+        self.prior_net = EquivariantMLP(rho_deter, rho_stoch * 2, hidden=rho_hidden, layers=1)
+        self.post_h = EquivariantLinear(rho_deter, rho_hidden, bias=False)
+        self.post_e = EquivariantLinear(rho_embed, rho_hidden, bias=False)
+        self.post_norm = EquivariantLayerNorm(rho_hidden)
+        self.post_out = EquivariantLinear(rho_hidden, rho_stoch * 2)
+
+    # -- pieces --------------------------------------------------------------------------------
+    def initial(self, batch: int, like: torch.Tensor) -> State:
+        """The zero state: invariant, so every group element leaves it fixed."""
+        h = like.new_zeros(batch, self.rho_deter.dim)
+        z = like.new_zeros(batch, self.rho_stoch.dim)
+        return State(h, z, z, z + 1)
+
+    def _gaussian(self, out: torch.Tensor, noise: torch.Tensor | None):
+        # softplus acts pointwise on regular fields, so the std is in ρ_r like the mean (eq. 6)
+        mean, std = out.chunk(2, -1)
+        std = F.softplus(std) + self.min_std
+        return (mean if noise is None else mean + std * noise), mean, std
+
+    def _gru_input(self, z: torch.Tensor, action_part: torch.Tensor) -> torch.Tensor:
+        return F.silu(self.img_in_norm(self.img_in_z(z) + action_part))
+
+    def prior(self, h: torch.Tensor, noise: torch.Tensor | None):
+        """p(z_t | h_t) for any batch shape: (z, mean, std)."""
+        return self._gaussian(self.prior_net(h), noise)
+
+    def img_step(self, state: State, action: torch.Tensor, noise: torch.Tensor | None) -> State:
+        """One step of imagination: h_{t+1} from (h_t, z_t, a_t), z_{t+1} from the prior."""
+        h = self.gru(self._gru_input(state.z, self.img_in_a(action)), state.h)
+        return State(h, *self.prior(h, noise))
+
+    # -- sequences -----------------------------------------------------------------------------
+    def observe(
+        self,
+        embed: torch.Tensor,
+        action: torch.Tensor,
+        is_first: torch.Tensor,
+        state: State | None = None,
+        noise: torch.Tensor | None = None,
+    ) -> tuple[State, State]:
+        """Posterior and prior states along a sequence, all tensors time-major (T, B, …).
+
+        ``action[t]`` is a_{t-1}, the action that led to observation t. Where ``is_first[t]`` the
+        state and that action are reset to zero (a new episode). ``noise`` (T, B, ρ_z.dim), standard
+        normal, drives the posterior samples (None: draw it; zeros: the means, deterministic).
+        """
+        T, B = embed.shape[:2]
+        state = state or self.initial(B, embed)
+        keep = (1.0 - is_first.to(embed.dtype))[..., None]  # (T, B, 1)
+        posts = []
+        with expand_once(self):
+            embed_part = self.post_e(embed)  # (T, B, hidden), for the whole sequence at once
+            action_part = self.img_in_a(action * keep)
+            for t in range(T):
+                h, z = state.h * keep[t], state.z * keep[t]
+                h = self.gru(self._gru_input(z, action_part[t]), h)
+                out = self.post_out(F.silu(self.post_norm(self.post_h(h) + embed_part[t])))
+                eps = torch.randn_like(state.z) if noise is None else noise[t]
+                state = State(h, *self._gaussian(out, eps))
+                posts.append(state)
+        post = stack(posts)
+        prior = State(post.h, *self.prior(post.h, None))  # only its statistics enter the loss (KL)
+        return post, prior
+
+    def imagine(self, start: State, policy, horizon: int, noise: torch.Tensor | None = None):
+        """Roll the prior forward from ``start`` under ``policy(feat) -> action`` for ``horizon`` steps.
+
+        Returns the states s_0 … s_H (s_0 = start) and the actions a_0 … a_{H-1} stacked time-major.
+        ``noise`` (H, N, ρ_z.dim) drives the prior samples (None: draw it).
+        """
+        states, actions = [start], []
+        with expand_once(self):
+            for t in range(horizon):
+                action = policy(states[-1].feat)
+                eps = torch.randn_like(start.z) if noise is None else noise[t]
+                states.append(self.img_step(states[-1], action, eps))
+                actions.append(action)
+        return stack(states), torch.stack(actions)

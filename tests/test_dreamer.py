@@ -1,0 +1,181 @@
+"""The equivariant world model and actor-critic (issue 5): whole-model equivariance, overfitting, gradients."""
+import pytest
+import torch
+
+from dreamer import Agent, ModelConfig
+from envs.symmetry import Symmetry
+from groups import C, D
+
+# The action representations the tasks declare: cartpole/acrobot (D_1 sign), cup catch (D_1 standard),
+# reacher (D_2, torques negate under both mirrors), manipulation (C_4: p, (dx, dy), dz, dθ).
+SYMMETRIES = {
+    "cartpole D_1": Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3}),
+    "cup D_1": Symmetry(D(1), D(1).standard, {"image": D(1).trivial * 3}),
+    "reacher D_2": Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3}),
+    "manipulation C_4": Symmetry(C(4), C(4).trivial + C(4).standard + C(4).trivial * 2, {"image": C(4).trivial}),
+}
+SMALL = ModelConfig(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
+RTOL = 1e-5  # float32, whole model: several layers of rounding at width ≤ 64
+
+
+def _agent(name, kind="equidreamer", cfg=SMALL):
+    torch.manual_seed(0)
+    agent = Agent(kind, SYMMETRIES[name], cfg, embed_fields=3, image_shape=(3, 16, 16))
+    with torch.no_grad():  # move every weight off its initial value (zero-initialised heads included)
+        for p in agent.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return agent
+
+
+def _act(rho, g, x):
+    return x @ torch.tensor(rho(g), dtype=x.dtype).T
+
+
+def _close(a, b, what):
+    err, ref = (a - b).norm().item(), b.norm().item()
+    assert err <= RTOL * ref + 1e-6, f"{what}: relative error {err / max(ref, 1e-30):.2e}"
+
+
+def _batch(agent, B=3, T=7):
+    wm = agent.world_model
+    batch = {
+        "embed": torch.randn(B, T, wm.obs_model.rho_embed.dim),
+        "action": torch.rand(B, T, wm.rssm.rho_action.dim) * 2 - 1,
+        "reward": torch.randn(B, T),
+        "cont": (torch.rand(B, T) > 0.1).float(),
+        "is_first": torch.zeros(B, T),
+    }
+    batch["is_first"][:, 0] = 1
+    batch["is_first"][1, 4] = 1  # an episode boundary inside a sequence
+    return batch
+
+
+def _transform_batch(agent, g, batch):
+    wm = agent.world_model
+    out = dict(batch)
+    out["embed"] = _act(wm.obs_model.rho_embed, g, batch["embed"])
+    out["action"] = _act(wm.rssm.rho_action, g, batch["action"])
+    return out
+
+
+def _transform_state(rssm, g, s):
+    return type(s)(_act(rssm.rho_deter, g, s.h), _act(rssm.rho_stoch, g, s.z),
+                   _act(rssm.rho_stoch, g, s.mean), _act(rssm.rho_stoch, g, s.std))
+
+
+@pytest.mark.parametrize("name", SYMMETRIES)
+def test_posterior_and_prior_rollouts_are_equivariant(name):
+    agent = _agent(name)
+    rssm = agent.world_model.rssm
+    batch = _batch(agent)
+    T, B = batch["embed"].shape[1], batch["embed"].shape[0]
+    noise = torch.randn(T, B, rssm.rho_stoch.dim)
+    tm = lambda b: {k: v.transpose(0, 1) for k, v in b.items()}  # noqa: E731
+    with torch.no_grad():
+        ref = tm(batch)
+        post, prior = rssm.observe(ref["embed"], ref["action"], ref["is_first"], noise=noise)
+        for g in agent.symmetry.group.elements:
+            moved = tm(_transform_batch(agent, g, batch))
+            post_g, prior_g = rssm.observe(moved["embed"], moved["action"], moved["is_first"],
+                                           noise=_act(rssm.rho_stoch, g, noise))
+            for a, b, what in [(post_g, post, "posterior"), (prior_g, prior, "prior")]:
+                expected = _transform_state(rssm, g, b)
+                for field in ("h", "z", "mean", "std"):
+                    _close(getattr(a, field), getattr(expected, field), f"{what}.{field}, g={g}")
+
+            # imagination from transformed states under transformed actions (prior samples transformed too)
+            start = post.flatten()
+            actions = torch.rand(4, start.h.shape[0], rssm.rho_action.dim) * 2 - 1
+            eps = torch.randn(4, start.h.shape[0], rssm.rho_stoch.dim)
+            run = lambda s, acts: rssm.imagine(s, lambda f, it=iter(acts): next(it), 4, eps_)  # noqa: E731
+            eps_ = eps
+            traj, _ = run(start, actions)
+            eps_ = _act(rssm.rho_stoch, g, eps)
+            traj_g, _ = run(_transform_state(rssm, g, start), _act(rssm.rho_action, g, actions))
+            expected = _transform_state(rssm, g, traj)
+            for field in ("h", "z", "mean", "std"):
+                _close(getattr(traj_g, field), getattr(expected, field), f"imagination.{field}, g={g}")
+
+
+@pytest.mark.parametrize("name", SYMMETRIES)
+def test_heads_actor_and_critic(name):
+    agent = _agent(name)
+    wm, ac = agent.world_model, agent.actor_critic
+    feat = torch.randn(10, wm.rho_feat.dim)
+    with torch.no_grad():
+        mean, std = ac.actor(feat)
+        for g in agent.symmetry.group.elements:
+            feat_g = _act(wm.rho_feat, g, feat)
+            mean_g, std_g = ac.actor(feat_g)
+            _close(mean_g, _act(wm.rssm.rho_action, g, mean), f"actor mean, g={g}")
+            _close(std_g, std, f"actor std (invariant), g={g}")
+            for head in (wm.reward_head, wm.cont_head, ac.critic.net):
+                _close(head(feat_g), head(feat), f"invariant head, g={g}")
+            _close(wm.obs_model.predictor(feat_g), _act(wm.obs_model.rho_embed, g, wm.obs_model.predictor(feat)),
+                   f"embedding predictor, g={g}")
+
+
+@pytest.mark.parametrize("name", SYMMETRIES)
+def test_total_loss_is_invariant(name):
+    agent = _agent(name)
+    wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
+    batch = _batch(agent)
+    B, T = batch["reward"].shape
+    H, N = agent.cfg.horizon, B * T
+    noise = torch.randn(T, B, rssm.rho_stoch.dim)
+    ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim), "action": torch.randn(H, N, rssm.rho_action.dim)}
+
+    def losses(b, post_noise, imag_noise):
+        ac.return_scale.fill_(1.0)
+        wm_loss, _, post = wm.loss(b, noise=post_noise)
+        actor_loss, critic_loss, _ = ac.loss(wm, post.flatten(), noise=imag_noise)
+        return torch.stack([wm_loss, actor_loss, critic_loss]).detach()
+
+    ref = losses(batch, noise, ac_noise)
+    for g in agent.symmetry.group.elements:
+        moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
+                       "action": _act(rssm.rho_action, g, ac_noise["action"])}
+        _close(losses(_transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise), ref,
+               f"[world model, actor, critic] loss, g={g}")
+
+
+@pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
+def test_world_model_overfits_a_tiny_dataset(kind):
+    agent = _agent("reacher D_2", kind, SMALL.replace(model_lr=3e-3))
+    batch = _batch(agent, B=4, T=12)
+    batch["reward"] = torch.sin(torch.arange(12.0))[None].expand(4, 12) + batch["action"][..., 0]
+    batch["image"] = torch.randint(0, 256, (4, 12, 3, 16, 16), dtype=torch.uint8)
+    first = None
+    for _ in range(150):
+        metrics, _ = agent.train_world_model(batch)
+        first = first if first is not None else metrics["loss/world_model"].item()
+    last = metrics["loss/world_model"].item()
+    assert last < 0.5 * first, f"{kind}: world-model loss went from {first:.3f} to {last:.3f}"
+
+
+@pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
+def test_one_full_update_gives_finite_gradients_everywhere(kind):
+    agent = Agent(kind, SYMMETRIES["cup D_1"], SMALL, embed_fields=3, image_shape=(3, 16, 16))
+    batch = _batch(agent)
+    batch["image"] = torch.randint(0, 256, (3, 7, 3, 16, 16), dtype=torch.uint8)
+    metrics = agent.train_step(batch)
+    assert all(torch.isfinite(torch.as_tensor(v)).all() for v in metrics.values())
+    modules = [agent.world_model, agent.actor_critic.actor, agent.actor_critic.critic]
+    for module in modules:
+        for name, p in module.named_parameters():
+            assert p.grad is not None and torch.isfinite(p.grad).all(), f"{kind}: {name}"
+
+
+def test_parameter_counts_stay_close_across_groups():
+    counts = {name: Agent("equidreamer", sym).parameter_counts() for name, sym in SYMMETRIES.items()}
+    plain = Agent("dreamer_plus", SYMMETRIES["cartpole D_1"]).parameter_counts()
+    for name, c in counts.items():
+        for module in ("model", "actor", "critic"):
+            assert 0.7 < c[module] / plain[module] < 1.3, (name, module, c[module], plain[module])
+
+
+def test_bad_agent_names_valid_ones():
+    with pytest.raises(ValueError, match="valid: equidreamer, dreamer_plus, dreamerv3"):
+        Agent("dreamer", SYMMETRIES["cartpole D_1"], SMALL)
+    with pytest.raises(ValueError, match="unknown model setting"):
+        SMALL.replace(unitz=3)
