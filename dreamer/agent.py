@@ -15,6 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+import envs
 from envs.symmetry import Symmetry
 from groups import C
 
@@ -76,3 +77,15 @@ class Agent(nn.Module):
         metrics, post = self.train_world_model(batch)
         metrics.update(self.train_actor_critic(post.detach()))
         return metrics
+
+
+def make_agent(task: str, agent: str = "equidreamer", cfg: ModelConfig = ModelConfig(), embed_fields: int = 512) -> Agent:
+    """The ``agent`` for a declared task: its group and action representation come from ``envs``."""
+    if agent not in AGENTS:
+        raise ValueError(f"unknown agent {agent!r}; valid: {', '.join(AGENTS)}")
+    env = envs.make(task)
+    try:
+        symmetry, image_shape = env.unwrapped.symmetry, env.observation_space["image"].shape
+    finally:
+        env.close()
+    return Agent(agent, symmetry, cfg, embed_fields, tuple(image_shape))

@@ -16,7 +16,8 @@ class ModelConfig:
     units: int = 512          # hidden units of every MLP
     deter: int = 256          # deterministic state h_t
     stoch: int = 32           # Gaussian stochastic state z_t
-    mlp_layers: int = 2       # hidden layers of the heads, actor and critic
+    mlp_layers: int = 2       # hidden layers of the actor, critic and embedding predictor (table 2)
+    head_layers: int = 1      # hidden layers of the reward and continue heads (DreamerV3)
     min_std: float = 0.1      # of the latent Gaussians
     reward_bins: int = 255    # two-hot symlog bins of the reward and value heads
     # world-model loss (§2, eq. 7): β_pred, β_dyn, β_rep and DreamerV3's free bits

@@ -86,8 +86,8 @@ class WorldModel(nn.Module):
             raise ValueError(f"observation must be 'embedding' or 'image', got {observation!r}")
         self.rssm = RSSM(rho_action, self.obs_model.rho_embed, rho_deter, rho_stoch, self.rho_hidden, cfg.min_std)
         scalar = group.trivial
-        self.reward_head = EquivariantMLP(rho_feat, scalar * cfg.reward_bins, self.rho_hidden, cfg.mlp_layers, out_gain=0.0)
-        self.cont_head = EquivariantMLP(rho_feat, scalar, self.rho_hidden, cfg.mlp_layers)
+        self.reward_head = EquivariantMLP(rho_feat, scalar * cfg.reward_bins, self.rho_hidden, cfg.head_layers, out_gain=0.0)
+        self.cont_head = EquivariantMLP(rho_feat, scalar, self.rho_hidden, cfg.head_layers)
 
     @property
     def rho_feat(self) -> Representation:
