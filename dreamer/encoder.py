@@ -1,0 +1,170 @@
+"""The frozen, frame-averaged image encoder Ψ (§4.1.1, eqs. 4–5) and where its weights come from.
+
+Ψ(o) = FrameAveraging(ψ)(o) with ψ a ResNet-18: 512 features per group element, i.e. 512 regular
+fields. ψ is frozen, so Ψ runs once per observation when it is collected (the replay stores the
+embedding) and never inside an update.
+
+Weight sources (``EncoderConfig.weights``):
+- ``imagenet``: a torchvision ResNet-18 ImageNet state dict — from ``imagenet_path``, else torch's hub
+  cache (``$TORCH_HOME/hub/checkpoints/resnet18-f37072fd.pth``), else downloaded where the network
+  allows;
+- ``in_domain``: pretrained on the task's own frames (:mod:`dreamer.pretrain_encoder`), cached under
+  ``cache_dir`` by task and settings and reused;
+- ``random``: frozen random weights (a control);
+- ``auto`` (default): ImageNet if available, otherwise — saying so in one line — the in-domain
+  encoder, built on first use. Works with no network and no user action.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from equinn import FrameAveraging
+from groups import Group
+
+from .resnet import ResNet18
+
+WEIGHTS = ("auto", "imagenet", "in_domain", "random")
+IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
+
+
+class EncoderWeightsError(ValueError):
+    """A weights file that is missing, unreadable or not a ResNet-18 state dict."""
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    weights: str = "auto"
+    imagenet_path: str | None = None
+    resolution: int = 64  # ψ's input side; the reference code upsampled to 224
+    cache_dir: str = "~/.cache/equidreamer/encoders"
+    # in-domain pretraining (dreamer.pretrain_encoder): frames from a random policy, autoencoding
+    pretrain_frames: int = 10000
+    pretrain_steps: int = 1500
+    pretrain_batch: int = 64
+    pretrain_lr: float = 1e-3
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.weights not in WEIGHTS:
+            raise ValueError(f"unknown encoder weights {self.weights!r}; valid: {', '.join(WEIGHTS)}")
+
+    def pretrain_settings(self) -> dict:
+        keys = ("resolution", "pretrain_frames", "pretrain_steps", "pretrain_batch", "pretrain_lr", "seed")
+        return {k: asdict(self)[k] for k in keys}
+
+
+class Upsampled(nn.Module):
+    """ψ at ``resolution``: bilinear resize first (it commutes with flips and quarter turns)."""
+
+    def __init__(self, net: ResNet18, resolution: int):
+        super().__init__()
+        self.net, self.resolution = net, resolution
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        if image.shape[-1] != self.resolution:
+            image = F.interpolate(image, size=(self.resolution, self.resolution), mode="bilinear", align_corners=False)
+        return self.net(image)
+
+
+class FrozenEncoder(nn.Module):
+    """uint8 frames (N, 3, H, W) → Ψ embeddings (N, 512·|G|) in ``group.regular * 512``."""
+
+    def __init__(self, net: ResNet18, group: Group, resolution: int = 64, source: str = ""):
+        super().__init__()
+        self.source = source
+        self.frame_average = FrameAveraging(Upsampled(net, resolution), group, ResNet18.out_dim)
+        self.rho_out = self.frame_average.rho_out
+        self.requires_grad_(False)
+        self.eval()
+
+    def train(self, mode: bool = True):  # frozen: BatchNorm always uses its running statistics
+        return super().train(False)
+
+    @torch.no_grad()
+    def forward(self, frames: torch.Tensor, batch: int = 64) -> torch.Tensor:
+        device = next(self.parameters()).device
+        out = [self.frame_average(chunk.to(device).float() / 255.0) for chunk in frames.split(batch)]
+        return torch.cat(out)
+
+
+def load_resnet_weights(path: str | os.PathLike) -> dict:
+    """A ResNet-18 state dict from ``path``, checked against our module names; one clear error otherwise."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise EncoderWeightsError(f"encoder weights file {path} does not exist")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise EncoderWeightsError(f"could not read encoder weights {path}: {type(e).__name__}: {e}") from None
+    if isinstance(state, dict) and "state_dict" in state:
+        state = state["state_dict"]
+    expected = ResNet18().state_dict()
+    if not isinstance(state, dict):
+        raise EncoderWeightsError(f"{path} does not hold a state dict")
+    missing, unexpected = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    shapes = [k for k in expected if k in state and tuple(state[k].shape) != tuple(expected[k].shape)]
+    if missing or unexpected or shapes:
+        detail = "; ".join(
+            f"{what}: {', '.join(keys[:3])}{' …' if len(keys) > 3 else ''}"
+            for what, keys in [("missing", missing), ("unexpected", unexpected), ("wrong shape", shapes)] if keys
+        )
+        raise EncoderWeightsError(f"{path} is not a torchvision ResNet-18 state dict ({detail})")
+    return state
+
+
+def imagenet_weights(cfg: EncoderConfig) -> tuple[dict | None, str]:
+    """(state dict, where it came from) or (None, why not)."""
+    if cfg.imagenet_path:
+        return load_resnet_weights(cfg.imagenet_path), str(cfg.imagenet_path)
+    cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(IMAGENET_URL).name
+    if cached.is_file():
+        return load_resnet_weights(cached), str(cached)
+    try:
+        state = torch.hub.load_state_dict_from_url(IMAGENET_URL, map_location="cpu", progress=False)
+    except Exception as e:  # noqa: BLE001 - offline machines fail here at once (URLError)
+        return None, f"no file in {cached.parent} and no download ({type(e).__name__})"
+    return state, IMAGENET_URL
+
+
+def cache_path(cfg: EncoderConfig, task: str) -> Path:
+    settings = json.dumps({"task": task, **cfg.pretrain_settings()}, sort_keys=True)
+    digest = hashlib.sha1(settings.encode()).hexdigest()[:10]
+    return Path(cfg.cache_dir).expanduser() / f"{task}-{digest}.pt"
+
+
+def build_encoder(cfg: EncoderConfig, group: Group, task: str | None = None, log=None) -> FrozenEncoder:
+    """The frozen frame-averaged encoder for ``task`` under ``group`` (see the module docstring)."""
+    log = log or (lambda msg: print(msg, file=sys.stderr))
+    torch.manual_seed(cfg.seed)
+    net = ResNet18()
+    source = cfg.weights
+    if cfg.weights in ("auto", "imagenet"):
+        state, where = imagenet_weights(cfg)
+        if state is not None:
+            net.load_state_dict(state)
+            return FrozenEncoder(net, group, cfg.resolution, f"imagenet ({where})")
+        if cfg.weights == "imagenet":
+            raise EncoderWeightsError(f"ImageNet weights requested but not available: {where}; "
+                                      "pass imagenet_path=<torchvision resnet18 .pth>")
+        log(f"ImageNet weights not available ({where}); using the in-domain encoder for {task}")
+        source = "in_domain"
+    if source == "in_domain":
+        if task is None:
+            raise ValueError("the in-domain encoder needs a task")
+        from .pretrain_encoder import pretrain  # the simulator is imported only when needed
+
+        path = cache_path(cfg, task)
+        if not path.is_file():
+            pretrain(task, cfg, path, log=log)
+        net.load_state_dict(load_resnet_weights(path))
+        return FrozenEncoder(net, group, cfg.resolution, f"in_domain ({path})")
+    return FrozenEncoder(net, group, cfg.resolution, f"random (seed {cfg.seed})")

@@ -1,0 +1,87 @@
+"""The frozen frame-averaged ResNet-18 (issue 6): weight loading, sources, equivariance."""
+import urllib.error
+
+import pytest
+import torch
+
+from dreamer.encoder import EncoderConfig, EncoderWeightsError, build_encoder, load_resnet_weights
+from dreamer.resnet import ResNet18
+from groups import C, D, transform_image
+
+
+@pytest.fixture
+def offline(monkeypatch, tmp_path):
+    """No hub cache and no network, as on these machines."""
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
+
+    def no_network(*args, **kwargs):
+        raise urllib.error.URLError("offline")
+
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", no_network)
+    return tmp_path
+
+
+def _torchvision_like_file(path):
+    torch.manual_seed(1)
+    net = ResNet18()
+    with torch.no_grad():  # non-trivial BatchNorm statistics, as in real ImageNet weights
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.normal_(0, 0.1)
+                m.running_var.uniform_(0.5, 1.5)
+    torch.save(net.state_dict(), path)
+    return net.eval()
+
+
+def test_imagenet_state_dict_loads_as_is(offline):
+    path = offline / "resnet18-f37072fd.pth"
+    reference = _torchvision_like_file(path)
+    enc = build_encoder(EncoderConfig(weights="imagenet", imagenet_path=str(path)), C(1))
+    frames = torch.randint(0, 256, (3, 3, 64, 64), dtype=torch.uint8)
+    assert enc.source.startswith("imagenet")
+    torch.testing.assert_close(enc(frames), reference(frames.float() / 255), rtol=0, atol=0)
+
+
+def test_hub_cache_is_found(offline):
+    checkpoints = offline / "torch_home" / "hub" / "checkpoints"
+    checkpoints.mkdir(parents=True)
+    _torchvision_like_file(checkpoints / "resnet18-f37072fd.pth")
+    assert build_encoder(EncoderConfig(weights="auto"), D(1), task="cartpole_swingup").source.startswith("imagenet")
+
+
+def test_bad_weight_files_give_one_clear_error(offline):
+    with pytest.raises(EncoderWeightsError, match="does not exist"):
+        load_resnet_weights(offline / "nope.pth")
+    corrupt = offline / "corrupt.pth"
+    corrupt.write_bytes(b"\x00not a checkpoint" * 10)
+    with pytest.raises(EncoderWeightsError, match="could not read"):
+        load_resnet_weights(corrupt)
+    wrong = offline / "wrong.pth"
+    state = ResNet18().state_dict()
+    state.pop("layer4.1.bn2.weight")
+    state["fc.weight"] = torch.zeros(10, 512)
+    torch.save(state, wrong)
+    with pytest.raises(EncoderWeightsError, match="missing: layer4.1.bn2.weight; wrong shape: fc.weight"):
+        load_resnet_weights(wrong)
+    with pytest.raises(EncoderWeightsError, match="ImageNet weights requested but not available"):
+        build_encoder(EncoderConfig(weights="imagenet"), D(1))
+    with pytest.raises(ValueError, match="valid: auto, imagenet, in_domain, random"):
+        EncoderConfig(weights="resnet")
+
+
+@pytest.mark.parametrize("group", [D(1), D(2), C(4)])
+@pytest.mark.parametrize("resolution", [64, 96])
+def test_real_encoder_is_exactly_equivariant(group, resolution):
+    enc = build_encoder(EncoderConfig(weights="random", resolution=resolution), group)
+    frames = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
+    emb = enc(frames)
+    assert emb.shape == (2, 512 * group.order)
+    for g in group.elements:
+        moved = enc(transform_image(g, frames))
+        expected = emb @ torch.tensor(enc.rho_out(g), dtype=emb.dtype).T
+        assert (moved - expected).norm() <= 1e-6 * expected.norm()
+
+
+def test_encoder_is_frozen():
+    enc = build_encoder(EncoderConfig(weights="random"), D(1)).train()
+    assert not enc.training and not any(p.requires_grad for p in enc.parameters())
