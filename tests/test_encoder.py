@@ -85,3 +85,36 @@ def test_real_encoder_is_exactly_equivariant(group, resolution):
 def test_encoder_is_frozen():
     enc = build_encoder(EncoderConfig(weights="random"), D(1)).train()
     assert not enc.training and not any(p.requires_grad for p in enc.parameters())
+
+
+def test_default_offline_path_builds_and_then_reuses_the_in_domain_encoder(offline, monkeypatch):
+    from dreamer import pretrain_encoder
+
+    cfg = EncoderConfig(cache_dir=str(offline / "cache"), pretrain_frames=24, pretrain_steps=2, pretrain_batch=4)
+    said = []
+    first = build_encoder(cfg, D(1), "cartpole_swingup", log=said.append)
+    assert said[0].startswith("ImageNet weights not available") and "in-domain encoder for cartpole_swingup" in said[0]
+    assert first.source.startswith("in_domain") and len(list((offline / "cache").glob("*.pt"))) == 1
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("the cached encoder should have been reused")
+
+    monkeypatch.setattr(pretrain_encoder, "pretrain", must_not_run)
+    second = build_encoder(cfg, D(1), "cartpole_swingup", log=said.append)
+    frames = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
+    assert torch.equal(first(frames), second(frames))
+    # other settings or another task → another cache entry, never a stale one
+    from dreamer.encoder import cache_path
+
+    other = EncoderConfig(cache_dir=cfg.cache_dir, pretrain_frames=24, pretrain_steps=3, pretrain_batch=4)
+    assert len({cache_path(cfg, "cartpole_swingup"), cache_path(other, "cartpole_swingup"),
+                cache_path(cfg, "reacher_easy")}) == 3
+
+
+def test_pretrain_cli_rejects_bad_input(capsys):
+    from dreamer.pretrain_encoder import main
+
+    assert main(["task=cartpole_swingup", "epochs=3"]) == 2
+    assert "unknown key 'epochs'" in capsys.readouterr().err
+    assert main(["task=nope"]) == 2
+    assert "valid tasks:" in capsys.readouterr().err

@@ -1,0 +1,128 @@
+"""What the frozen encoder knows, and what it costs (issue 6).
+
+    python benchmarks/encoder_probe.py        # writes benchmarks/results/encoder_probe.md
+
+Linear probe: ridge regression from the frame-averaged embedding of ONE frame to the physical state
+(positions and angles as cos/sin; velocities are not in one frame), fitted on frames from random-
+policy episodes of seeds 0–3 and scored (R²) on episodes of seeds 100–101, for each weight source.
+The in-domain encoder is pretrained on first use (cached afterwards). Cost: milliseconds per env
+step (one frame, all |G| views) for the order-2 and order-4 groups, at 64² and upsampled to 224².
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import envs
+from dreamer.encoder import EncoderConfig, build_encoder, imagenet_weights
+from groups import D
+
+sys.path.insert(0, str(Path(__file__).parent))
+from equinn_speed import machine  # noqa: E402
+
+# physical variables per task, from (physics state [qpos, qvel, act], info)
+VARIABLES = {
+    "cartpole_swingup": {
+        "cart position": lambda s, i: s[0], "cos pole": lambda s, i: np.cos(s[1]), "sin pole": lambda s, i: np.sin(s[1]),
+    },
+    "reacher_easy": {
+        "cos shoulder": lambda s, i: np.cos(s[0]), "sin shoulder": lambda s, i: np.sin(s[0]),
+        "cos wrist": lambda s, i: np.cos(s[1]), "sin wrist": lambda s, i: np.sin(s[1]),
+        "target x": lambda s, i: i["target_position"][0], "target y": lambda s, i: i["target_position"][1],
+    },
+}
+
+
+def collect(task: str, seeds, frames_per_seed: int):
+    env = envs.make(task)
+    rng = np.random.default_rng(0)
+    images, targets = [], []
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        for _ in range(frames_per_seed):
+            images.append(obs["image"])
+            targets.append([f(info["physics_state"], info) for f in VARIABLES[task].values()])
+            obs, _, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+            if term or trunc:
+                obs, info = env.reset()
+    env.close()
+    return torch.from_numpy(np.stack(images)), np.array(targets)
+
+
+def ridge_r2(x_train, y_train, x_test, y_test) -> np.ndarray:
+    """R² per target of ridge regression; λ picked on the last fifth of the training frames."""
+    mu, sd = x_train.mean(0), x_train.std(0) + 1e-6
+    x_train, x_test = (x_train - mu) / sd, (x_test - mu) / sd
+    cut = int(0.8 * len(x_train))
+
+    def fit(x, y, lam):
+        xb = np.hstack([x, np.ones((len(x), 1))])
+        return np.linalg.solve(xb.T @ xb + lam * np.eye(xb.shape[1]), xb.T @ y)
+
+    def r2(w, x, y):
+        pred = np.hstack([x, np.ones((len(x), 1))]) @ w
+        return 1 - ((pred - y) ** 2).sum(0) / ((y - y.mean(0)) ** 2).sum(0)
+
+    lam = max([1e-1, 1e1, 1e3, 1e4], key=lambda l: r2(fit(x_train[:cut], y_train[:cut], l), x_train[cut:], y_train[cut:]).mean())
+    return r2(fit(x_train, y_train, lam), x_test, y_test)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=500, help="frames per episode seed")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "encoder_probe.md")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    have_imagenet = imagenet_weights(EncoderConfig())[0] is not None
+    sources = (["imagenet"] if have_imagenet else []) + ["in_domain", "random"]
+    lines = [f"# Encoder probe — {datetime.date.today().isoformat()}", "",
+             f"Machine: {machine()}. Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
+             f"Fit on {4 * args.frames} frames (seeds 0–3), R² on {2 * args.frames} held-out frames (seeds 100–101).",
+             "" if have_imagenet else "ImageNet weights are not available on this machine (no file, no network): not probed.",
+             ""]
+    for task, names in VARIABLES.items():
+        train_x, train_y = collect(task, range(4), args.frames)
+        test_x, test_y = collect(task, (100, 101), args.frames)
+        group = envs.make(task).unwrapped.symmetry.group
+        lines += [f"## {task} ({group})", "", "| weights | " + " | ".join(names) + " |",
+                  "|---|" + "---|" * len(names)]
+        for source in sources:
+            enc = build_encoder(EncoderConfig(weights=source), group, task)
+            r2 = ridge_r2(enc(train_x).numpy(), train_y, enc(test_x).numpy(), test_y)
+            lines.append(f"| {source} | " + " | ".join(f"{v:.3f}" for v in r2) + " |")
+            print(lines[-1], flush=True)
+        lines.append("")
+
+    lines += ["## Cost per env step (one frame through all |G| views, batch 1)", "",
+              "| group | 64×64 | upsampled to 224×224 |", "|---|---|---|"]
+    frame = torch.randint(0, 256, (1, 3, 64, 64), dtype=torch.uint8)
+    for group in (D(1), D(2)):
+        row = []
+        for resolution in (64, 224):
+            enc = build_encoder(EncoderConfig(weights="random", resolution=resolution), group)
+            enc(frame)
+            times = []
+            for _ in range(20):
+                t = time.perf_counter()
+                enc(frame)
+                times.append(time.perf_counter() - t)
+            row.append(f"{statistics.median(times) * 1e3:.1f} ms")
+        lines.append(f"| {group} (order {group.order}) | " + " | ".join(row) + " |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""Replay of fixed-length sequences, bounded in steps, persisted to disk as it fills (app. D.2).
+
+Each step stores what the world model trains on and nothing it would have to recompute: the frozen
+encoder's embedding (float16 — it ran once, when the step was collected), or the raw frame where the
+agent needs pixels (the DreamerV3 baseline), the action a_{t-1} that led to the observation, the
+reward received on arriving, ``cont`` (0 at a terminal observation) and ``is_first``.
+
+Memory is a ring buffer allocated once at ``capacity`` steps, so RAM stays flat once it is full.
+Sequences of ``length`` consecutive steps are sampled uniformly among those that do not straddle
+the write position; they may cross episode boundaries (the RSSM resets where ``is_first``), as in
+DreamerV3. With a ``directory``, every ``chunk`` new steps are appended to disk as one ``.npz``
+file, and ``Replay.restore`` rebuilds the buffer from those files; chunks older than the
+capacity are deleted, so the disk stays bounded too.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+class Replay:
+    def __init__(self, capacity: int, spec: dict[str, tuple[tuple[int, ...], np.dtype]],
+                 directory: str | os.PathLike | None = None, chunk: int = 1024):
+        if capacity < 1:
+            raise ValueError(f"replay capacity must be >= 1 step, got {capacity}")
+        self.capacity, self.spec, self.chunk = capacity, spec, chunk
+        self.data = {k: np.zeros((capacity, *shape), dtype) for k, (shape, dtype) in spec.items()}
+        self.total = 0  # steps ever added
+        self.directory = None if directory is None else Path(directory)
+        self._pending_from = 0
+        if self.directory is not None:
+            self.directory.mkdir(parents=True, exist_ok=True)
+
+    def __len__(self) -> int:
+        return min(self.total, self.capacity)
+
+    def add(self, step: dict[str, np.ndarray]) -> None:
+        i = self.total % self.capacity
+        for key, array in self.data.items():
+            array[i] = step[key]
+        self.total += 1
+        if self.directory is not None and self.total - self._pending_from >= self.chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the steps added since the last flush as one chunk file (atomically)."""
+        if self.directory is None or self.total == self._pending_from:
+            return
+        start, end = self._pending_from, self.total
+        idx = np.arange(start, end) % self.capacity
+        path = self.directory / f"{start:012d}-{end:012d}.npz"
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **{k: v[idx] for k, v in self.data.items()})
+        os.replace(tmp, path)
+        self._pending_from = end
+        for old in self._chunks():
+            if _chunk_range(old)[1] <= end - self.capacity:
+                old.unlink()
+
+    def _chunks(self) -> list[Path]:
+        return sorted(p for p in self.directory.glob("*-*.npz") if not p.name.endswith(".tmp.npz"))
+
+    def restore(self, total: int | None = None) -> None:
+        """Refill from the chunk files up to ``total`` steps (default: all on disk), e.g. on resume.
+
+        Steps on disk beyond ``total`` (written after the checkpoint that is being resumed) are dropped.
+        """
+        self.total, rewrite_from = 0, None
+        for path in self._chunks():
+            start, end = _chunk_range(path)
+            if total is not None and start >= total:
+                path.unlink()
+                continue
+            stop = end if total is None else min(end, total)
+            with np.load(path) as f:
+                for t in range(max(start, stop - self.capacity), stop):
+                    for key, array in self.data.items():
+                        array[t % self.capacity] = f[key][t - start]
+            self.total = stop
+            if stop < end:  # cut at the checkpoint: rewrite this chunk's kept part below
+                path.unlink()
+                rewrite_from = start
+        self._pending_from = self.total if rewrite_from is None else rewrite_from
+        self.flush()
+
+    def sample(self, batch: int, length: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        """``batch`` sequences of ``length`` steps, batch-major tensors (B, T, …)."""
+        n = len(self)
+        if n < length:
+            raise ValueError(f"replay holds {n} steps, fewer than one sequence of {length}")
+        # valid starts: windows inside the stored range, i.e. not crossing the oldest/newest seam
+        oldest = self.total - n
+        starts = oldest + rng.integers(0, n - length + 1, size=batch)
+        idx = (starts[:, None] + np.arange(length)[None]) % self.capacity
+        return {k: torch.from_numpy(v[idx]) for k, v in self.data.items()}
+
+
+def _chunk_range(path: Path) -> tuple[int, int]:
+    a, b = path.stem.split("-")
+    return int(a), int(b)
