@@ -9,8 +9,10 @@ Memory is a ring buffer allocated once at ``capacity`` steps, so RAM stays flat 
 Sequences of ``length`` consecutive steps are sampled uniformly among those that do not straddle
 the write position; they may cross episode boundaries (the RSSM resets where ``is_first``), as in
 DreamerV3. With a ``directory``, every ``chunk`` new steps are appended to disk as one ``.npz``
-file, and ``Replay.restore`` rebuilds the buffer from those files; chunks older than the
-capacity are deleted, so the disk stays bounded too.
+file, and ``Replay.restore`` rebuilds the buffer from those files. ``checkpoint()`` (called with the
+agent's checkpoint) flushes and deletes the chunks that fell out of the capacity, so the disk holds
+at most the capacity plus one checkpoint interval, and a resume from the last checkpoint finds
+every step it needs.
 """
 from __future__ import annotations
 
@@ -56,9 +58,14 @@ class Replay:
         np.savez(tmp, **{k: v[idx] for k, v in self.data.items()})
         os.replace(tmp, path)
         self._pending_from = end
-        for old in self._chunks():
-            if _chunk_range(old)[1] <= end - self.capacity:
-                old.unlink()
+
+    def checkpoint(self) -> None:
+        """Flush, and drop the chunks entirely older than the capacity (pair it with the agent's checkpoint)."""
+        self.flush()
+        if self.directory is not None:
+            for old in self._chunks():
+                if _chunk_range(old)[1] <= self.total - self.capacity:
+                    old.unlink()
 
     def _chunks(self) -> list[Path]:
         return sorted(p for p in self.directory.glob("*-*.npz") if not p.name.endswith(".tmp.npz"))

@@ -1,0 +1,53 @@
+"""The replay: bounded memory, uniform contiguous sequences, incremental persistence and restore."""
+import numpy as np
+import pytest
+
+from dreamer.replay import Replay
+
+SPEC = {"embed": ((4,), np.float16), "action": ((1,), np.float32), "reward": ((), np.float32),
+        "cont": ((), np.float32), "is_first": ((), bool)}
+
+
+def _step(t):
+    return {"embed": np.full(4, t % 1000), "action": [t], "reward": t, "cont": 1.0, "is_first": t % 25 == 0}
+
+
+def test_memory_is_allocated_once_and_sequences_are_contiguous():
+    replay = Replay(100, SPEC)
+    buffers = {k: v.ctypes.data for k, v in replay.data.items()}
+    for t in range(1000):
+        replay.add(_step(t))
+    assert len(replay) == 100 and {k: v.ctypes.data for k, v in replay.data.items()} == buffers
+    batch = replay.sample(64, 16, np.random.default_rng(0))
+    assert batch["embed"].shape == (64, 16, 4) and str(batch["embed"].dtype) == "torch.float16"
+    r = batch["reward"].numpy()
+    assert np.all(np.diff(r, axis=1) == 1), "a sequence must be consecutive steps"
+    assert r.min() >= 900 and r.max() <= 999, "only the newest `capacity` steps"
+    with pytest.raises(ValueError, match="fewer than one sequence"):
+        Replay(10, SPEC).sample(1, 5, np.random.default_rng(0))
+
+
+def test_restore_after_a_crash_and_at_a_checkpoint(tmp_path):
+    replay = Replay(60, SPEC, tmp_path, chunk=16)
+    for t in range(130):
+        replay.add(_step(t))
+    replay.checkpoint()  # the agent's checkpoint at step 130
+    for t in range(130, 150):
+        replay.add(_step(t))
+    # a "kill -9" at 150: chunks [128, 130) (checkpoint) and [130, 146) are on disk, 4 steps were not
+    again = Replay(60, SPEC, tmp_path, chunk=16)
+    again.restore()
+    assert again.total == 146 and len(again) == 60
+    assert {int(v) for v in again.data["reward"]} == set(range(86, 146))
+    # resume from a checkpoint taken at step 130: later steps are dropped from memory and disk
+    at_checkpoint = Replay(60, SPEC, tmp_path, chunk=16)
+    at_checkpoint.restore(total=130)
+    assert at_checkpoint.total == 130 and {int(v) for v in at_checkpoint.data["reward"]} == set(range(70, 130))
+    for t in range(130, 140):
+        at_checkpoint.add(_step(t))
+    at_checkpoint.checkpoint()
+    final = Replay(60, SPEC, tmp_path, chunk=16)
+    final.restore()
+    assert final.total == 140 and {int(v) for v in final.data["reward"]} == set(range(80, 140))
+    # disk stays bounded: chunks entirely older than the capacity are gone
+    assert all(int(p.stem.split("-")[1]) > 140 - 60 for p in tmp_path.glob("*.npz"))
