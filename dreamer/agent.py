@@ -44,6 +44,25 @@ class Agent(nn.Module):
         self.actor_opt = torch.optim.Adam(self.actor_critic.actor.parameters(), lr=cfg.actor_lr)
         self.critic_opt = torch.optim.Adam(self.actor_critic.critic.parameters(), lr=cfg.critic_lr)
 
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"model": self.model_opt, "actor": self.actor_opt, "critic": self.critic_opt}
+
+    @torch.no_grad()
+    def act(self, obs: dict, prev_action: torch.Tensor, is_first: torch.Tensor, state: State | None,
+            explore: bool) -> tuple[torch.Tensor, State]:
+        """One step of acting for a batch of envs: the posterior from (state, a_{t-1}, observation),
+        then an action — sampled (``explore``) or the policy's mode. ``obs`` holds "embed" (B, ρ_e.dim)
+        or "image" (B, C, H, W); returns the action in [−1, 1] and the new state."""
+        step = {k: v[None] for k, v in obs.items()}  # a sequence of length 1
+        embed = self.world_model.obs_model.embed(step)
+        noise = None if explore else torch.zeros(1, *prev_action.shape[:1], self.world_model.rssm.rho_stoch.dim,
+                                                  device=prev_action.device)
+        post, _ = self.world_model.rssm.observe(embed, prev_action[None], is_first[None], state, noise=noise)
+        state = State(post.h[-1], post.z[-1], post.mean[-1], post.std[-1])
+        actor = self.actor_critic.actor
+        action = actor.sample(state.feat) if explore else actor.mode(state.feat)
+        return action.clamp(-1, 1), state
+
     def parameter_counts(self) -> dict[str, int]:
         """Weights per module, as in the paper's table 1."""
         count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731

@@ -1,0 +1,335 @@
+"""Training: ``python -m dreamer.train task=acrobot_swingup [agent=… seed=… steps=… key=value …]``.
+
+Algorithm 1 (app. D.2): a random-policy prefill, then environment steps interleaved with updates
+(world model, imagination, actor-critic) at ``train_ratio`` replayed steps per agent step.
+
+Counting: ``steps`` are *environment* steps, the unit of the DMC "100k steps" benchmarks; an
+agent (policy) step is ``action_repeat`` environment steps. ``train_ratio`` is DreamerV3's: replayed
+steps per agent step, so 512 with batch 16 × 64 is one update every 2 agent steps (≈ 25k updates per
+100k environment steps at repeat 2).
+
+Overrides use OmegaConf's ``key=value`` dotlist syntax against the typed :class:`TrainConfig`
+(nested ``model.*`` and ``encoder.*``); an unknown key or a bad value exits with status 2, one line
+naming the valid choices, and writes nothing. Rerunning a command with the same ``logdir`` resumes
+from its last checkpoint (model, optimisers, replay, counters, random states).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import envs
+from envs import UserError
+
+from .agent import Agent
+from .config import AGENTS, ModelConfig
+from .encoder import EncoderConfig, EncoderWeightsError, build_encoder
+from .replay import Replay
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class TrainConfig:
+    task: str = "cartpole_swingup"
+    agent: str = "equidreamer"
+    seed: int = 0
+    steps: int = 100_000            # environment steps (action repeat included)
+    action_repeat: int = 2
+    prefill: int = 5_000            # environment steps of uniformly random actions before training
+    train_ratio: float = 512.0      # replayed steps per agent step
+    batch: int = 16
+    length: int = 64
+    capacity: int = 500_000         # replay capacity in agent steps
+    eval_every: int = 10_000        # environment steps
+    eval_episodes: int = 5
+    checkpoint_every: int = 10_000  # environment steps
+    log_every: int = 1_000          # environment steps
+    logdir: str = ""                # default runs/<task>-<agent>-<seed>
+    device: str = "auto"            # auto: cuda when available, else cpu
+    threads: int = 2                # CPU threads for torch
+    progress: bool = True
+    model: ModelConfig = field(default_factory=ModelConfig)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+
+
+def parse(argv: list[str]) -> TrainConfig:
+    """Overrides → a validated config; UserError (one line) for anything wrong."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
+
+    for arg in argv:
+        if "=" not in arg:
+            raise UserError(f"arguments are key=value, got {arg!r}")
+    base = OmegaConf.structured(TrainConfig)
+    OmegaConf.set_readonly(base, False)
+    try:
+        merged = OmegaConf.merge(base, OmegaConf.from_dotlist(argv))
+        cfg = OmegaConf.to_object(merged)
+    except ConfigKeyError as e:
+        key = str(e).split("'")[1] if "'" in str(e) else str(e)
+        section = next((f.name for f in dataclasses.fields(TrainConfig) if arg_in(argv, f.name + ".")), None)
+        valid = dataclasses.fields(getattr(TrainConfig(), section) if section else TrainConfig)
+        raise UserError(f"unknown key {key!r}; valid keys{' of ' + section if section else ''}: "
+                        f"{', '.join(f.name for f in valid)}") from None
+    except (OmegaConfBaseException, ValueError) as e:
+        raise UserError(str(e).splitlines()[0]) from None
+    if cfg.agent not in AGENTS:
+        raise UserError(f"unknown agent {cfg.agent!r}; valid: {', '.join(AGENTS)}")
+    if cfg.task not in envs.tasks():
+        raise UserError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(sorted(envs.tasks()))}")
+    if cfg.device not in ("auto", "cpu") and not cfg.device.startswith("cuda"):
+        raise UserError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
+    for name in ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every", "log_every", "action_repeat"):
+        if getattr(cfg, name) < 1:
+            raise UserError(f"{name} must be >= 1, got {getattr(cfg, name)}")
+    return cfg
+
+
+def arg_in(argv: list[str], prefix: str) -> bool:
+    return any(a.startswith(prefix) for a in argv)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError("device=cuda requested but no CUDA device is available; use device=cpu")
+    return torch.device(name)
+
+
+class Setup:
+    """Environment factory, agent, frozen encoder and replay spec for a config (shared with evaluate)."""
+
+    def __init__(self, cfg: TrainConfig, device: torch.device, log=print):
+        self.cfg, self.device = cfg, device
+        probe = self.make_env()
+        symmetry, image_space = probe.unwrapped.symmetry, probe.observation_space["image"]
+        self.action_dim = probe.action_space.shape[0]
+        probe.close()
+        self.agent = Agent(cfg.agent, symmetry, cfg.model, image_shape=tuple(image_space.shape)).to(device)
+        self.encoder = None
+        if cfg.agent != "dreamerv3":  # embeddings from the frozen encoder, computed once per observation
+            self.encoder = build_encoder(cfg.encoder, self.agent.symmetry.group, cfg.task, log=log).to(device)
+            self.obs_spec = {"embed": ((self.encoder.rho_out.dim,), np.float16)}
+        else:
+            self.obs_spec = {"image": (tuple(image_space.shape), np.uint8)}
+
+    def make_env(self):
+        return envs.make(self.cfg.task, action_repeat=self.cfg.action_repeat)
+
+    def observe(self, obs: dict) -> np.ndarray:
+        """What the replay and the policy get for one observation: its embedding, or the frame."""
+        image = torch.from_numpy(obs["image"][None])
+        if self.encoder is None:
+            return obs["image"]
+        return self.encoder(image)[0].half().cpu().numpy()
+
+    def obs_batch(self, x: np.ndarray) -> dict:
+        key = next(iter(self.obs_spec))
+        return {key: torch.from_numpy(np.asarray(x)[None]).to(self.device)}
+
+
+class Policy:
+    """The acting side of the agent: keeps the posterior state and the previous action of one env."""
+
+    def __init__(self, setup: Setup):
+        self.setup, self.state, self.prev_action = setup, None, np.zeros(setup.action_dim, np.float32)
+
+    def reset(self) -> None:
+        self.state, self.prev_action = None, np.zeros_like(self.prev_action)
+
+    def __call__(self, x: np.ndarray, is_first: bool, explore: bool) -> np.ndarray:
+        agent, device = self.setup.agent, self.setup.device
+        prev = torch.from_numpy(self.prev_action[None]).to(device)
+        action, self.state = agent.act(self.setup.obs_batch(x), prev, torch.tensor([float(is_first)], device=device),
+                                       self.state, explore)
+        self.prev_action = action[0].cpu().numpy()
+        return self.prev_action
+
+
+def evaluate_policy(setup: Setup, env, episodes: int, seed: int) -> list[float]:
+    """Returns of ``episodes`` episodes with the policy's mode (no exploration noise)."""
+    setup.agent.eval()
+    actor, returns = Policy(setup), []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        actor.reset()
+        total, first, done = 0.0, True, False
+        while not done:
+            action = actor(setup.observe(obs), first, explore=False)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total, first, done = total + reward, False, terminated or truncated
+        returns.append(total)
+    return returns
+
+
+class Logger:
+    """Metrics as JSON lines (metrics.jsonl) and TensorBoard scalars (tb/)."""
+
+    def __init__(self, logdir: Path):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.file = open(logdir / "metrics.jsonl", "a")
+        self.tb = SummaryWriter(str(logdir / "tb"))
+
+    def write(self, env_steps: int, metrics: dict) -> None:
+        row = {"env_steps": env_steps, **{k: float(v) for k, v in metrics.items()}}
+        self.file.write(json.dumps(row) + "\n")
+        self.file.flush()
+        for k, v in row.items():
+            if k != "env_steps":
+                self.tb.add_scalar(k, v, env_steps)
+
+    def close(self) -> None:
+        self.file.close()
+        self.tb.close()
+
+
+def _comparable(cfg: TrainConfig) -> dict:
+    """The settings a checkpoint must share with the command that resumes it."""
+    d = dataclasses.asdict(cfg)
+    return {k: d[k] for k in ("task", "agent", "action_repeat", "model", "encoder", "batch", "length", "capacity")}
+
+
+def load_checkpoint(path: Path, cfg: TrainConfig | None = None) -> dict:
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        ckpt["config"], ckpt["counters"], ckpt["agent"]  # noqa: B018 - a truncated file fails here
+    except Exception as e:  # noqa: BLE001 - any unreadable checkpoint is the same user-facing error
+        raise UserError(f"checkpoint {path} is corrupt or unreadable ({type(e).__name__}); "
+                        "delete it or choose another logdir") from None
+    if cfg is not None:
+        mine, theirs = _comparable(cfg), _comparable(ckpt["config"])
+        diff = [k for k in mine if mine[k] != theirs[k]]
+        if diff:
+            raise UserError(f"checkpoint {path} was made with other settings ({', '.join(diff)}); "
+                            "use the same settings or another logdir")
+    return ckpt
+
+
+def train(cfg: TrainConfig) -> dict:
+    torch.set_num_threads(cfg.threads)
+    device = resolve_device(cfg.device)
+    logdir = Path(cfg.logdir or f"runs/{cfg.task}-{cfg.agent}-{cfg.seed}")
+    ckpt_path = logdir / CHECKPOINT
+    ckpt = load_checkpoint(ckpt_path, cfg) if ckpt_path.exists() else None
+    torch.manual_seed(cfg.seed)
+    setup = Setup(cfg, device, log=lambda m: print(m, file=sys.stderr))
+    agent = setup.agent
+    logdir.mkdir(parents=True, exist_ok=True)
+    spec = {**setup.obs_spec, "action": ((setup.action_dim,), np.float32), "reward": ((), np.float32),
+            "cont": ((), np.float32), "is_first": ((), bool)}
+    replay = Replay(cfg.capacity, spec, logdir / "replay")
+    rng = np.random.default_rng(cfg.seed)
+    counters = {"env_steps": 0, "agent_steps": 0, "updates": 0, "episodes": 0, "update_credit": 0.0}
+    if ckpt is not None:
+        agent.load_state_dict(ckpt["agent"])
+        for name, opt in agent.optimizers().items():
+            opt.load_state_dict(ckpt["optimizers"][name])
+        counters = ckpt["counters"]
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        rng.bit_generator.state = ckpt["rng"]["numpy"]
+        replay.restore(total=ckpt["replay_total"])
+        print(f"resuming {logdir} at {counters['env_steps']} env steps", file=sys.stderr)
+    (logdir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1))
+    logger = Logger(logdir)
+    env, eval_env = setup.make_env(), setup.make_env()
+    actor = Policy(setup)
+    updates_per_agent_step = cfg.train_ratio / (cfg.batch * cfg.length)
+
+    def save() -> None:
+        replay.checkpoint()
+        state = {"config": cfg, "counters": dict(counters), "agent": agent.state_dict(),
+                 "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
+                 "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}, "replay_total": replay.total}
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, ckpt_path)
+
+    bar = None
+    if cfg.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.steps, initial=counters["env_steps"], unit="env step", dynamic_ncols=True)
+    obs, _ = env.reset(seed=cfg.seed * 100_000 + counters["episodes"])
+    actor.reset()
+    reward, terminated, first, episode_return = 0.0, False, True, 0.0
+    last = {"train/return": float("nan"), "eval/return": float("nan")}
+    train_metrics, start, start_updates = {}, time.perf_counter(), counters["updates"]
+    while counters["env_steps"] < cfg.steps:
+        x = setup.observe(obs)  # the encoder's only run on this observation
+        replay.add({next(iter(setup.obs_spec)): x, "action": actor.prev_action, "reward": reward,
+                    "cont": 0.0 if terminated else 1.0, "is_first": first})
+        if counters["env_steps"] < cfg.prefill:
+            action = rng.uniform(-1, 1, setup.action_dim).astype(np.float32)
+            actor.prev_action = action
+        else:
+            agent.eval()
+            action = actor(x, first, explore=True)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        first, episode_return = False, episode_return + reward
+        counters["agent_steps"] += 1
+        counters["env_steps"] += cfg.action_repeat
+        if terminated or truncated:
+            replay.add({next(iter(setup.obs_spec)): setup.observe(obs), "action": action, "reward": reward,
+                        "cont": 0.0 if terminated else 1.0, "is_first": False})
+            counters["episodes"] += 1
+            last["train/return"] = episode_return
+            logger.write(counters["env_steps"], {"train/return": episode_return})
+            obs, _ = env.reset(seed=cfg.seed * 100_000 + counters["episodes"])
+            actor.reset()
+            reward, terminated, first, episode_return = 0.0, False, True, 0.0
+        if counters["env_steps"] >= cfg.prefill and len(replay) >= cfg.length:
+            counters["update_credit"] += updates_per_agent_step
+            agent.train()
+            while counters["update_credit"] >= 1:
+                batch = {k: v.to(device) for k, v in replay.sample(cfg.batch, cfg.length, rng).items()}
+                train_metrics = agent.train_step(batch)
+                counters["updates"] += 1
+                counters["update_credit"] -= 1
+        steps = counters["env_steps"]
+        if cfg.eval_episodes and (steps % cfg.eval_every < cfg.action_repeat or steps >= cfg.steps):
+            returns = evaluate_policy(setup, eval_env, cfg.eval_episodes, seed=10**9 + steps)
+            last["eval/return"] = float(np.mean(returns))
+            logger.write(steps, {"eval/return": last["eval/return"], "eval/return_std": float(np.std(returns))})
+        if steps % cfg.log_every < cfg.action_repeat and train_metrics:
+            elapsed = time.perf_counter() - start
+            logger.write(steps, {**train_metrics, "updates": counters["updates"],
+                                 "updates_per_s": (counters["updates"] - start_updates) / max(elapsed, 1e-9)})
+        if steps % cfg.checkpoint_every < cfg.action_repeat:
+            save()
+        if bar is not None:
+            bar.update(cfg.action_repeat)
+            bar.set_postfix(updates=counters["updates"],
+                            upd_s=f"{(counters['updates'] - start_updates) / max(time.perf_counter() - start, 1e-9):.2f}",
+                            ret=f"{last['train/return']:.0f}", eval=f"{last['eval/return']:.0f}", refresh=False)
+    save()
+    if bar is not None:
+        bar.close()
+    logger.close()
+    env.close(), eval_env.close()
+    return {**counters, **last}
+
+
+def main(argv: list[str]) -> int:
+    try:
+        cfg = parse(argv)
+        result = train(cfg)
+    except (UserError, EncoderWeightsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: result[k] for k in ("env_steps", "agent_steps", "updates", "train/return", "eval/return")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
