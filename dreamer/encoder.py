@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import socket
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,6 +35,7 @@ from .resnet import ResNet18
 
 WEIGHTS = ("auto", "imagenet", "in_domain", "random")
 IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
+DOWNLOAD_TIMEOUT_S = 10
 
 
 class EncoderWeightsError(ValueError):
@@ -128,10 +130,14 @@ def imagenet_weights(cfg: EncoderConfig) -> tuple[dict | None, str]:
     cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(IMAGENET_URL).name
     if cached.is_file():
         return load_resnet_weights(cached), str(cached)
+    previous = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(DOWNLOAD_TIMEOUT_S)  # a blocked network must not stall training
     try:
         state = torch.hub.load_state_dict_from_url(IMAGENET_URL, map_location="cpu", progress=False)
-    except Exception as e:  # noqa: BLE001 - offline machines fail here at once (URLError)
+    except Exception as e:  # noqa: BLE001 - offline: URLError at once, or a timeout
         return None, f"no file in {cached.parent} and no download ({type(e).__name__})"
+    finally:
+        socket.setdefaulttimeout(previous)
     return state, IMAGENET_URL
 
 
