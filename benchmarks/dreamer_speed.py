@@ -25,7 +25,7 @@ from envs.symmetry import Symmetry
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from equinn_speed import machine  # noqa: E402
+from common import machine, write_report  # noqa: E402
 
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
@@ -84,7 +84,7 @@ def main() -> int:
     lines = [
         f"# EquiDreamer update cost — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine()}. Command: `python benchmarks/dreamer_speed.py --rounds {args.rounds}` "
+        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/dreamer_speed.py --rounds {args.rounds}` "
         "(medians; batch 16 × 64, imagination 15 steps from 1024 states).",
         "",
         "| model | world model | actor-critic | total |",
@@ -105,10 +105,7 @@ def main() -> int:
         c = agent.parameter_counts()
         lines.append(f"| {kind} | {agent.symmetry.group} | {c['model'] / 1e6:.2f} M | {c['actor'] / 1e6:.2f} M | "
                      f"{c['critic'] / 1e6:.2f} M |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report("\n".join(lines) + "\n", args.out)
     return 0
 
 

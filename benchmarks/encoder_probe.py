@@ -25,7 +25,7 @@ from dreamer.encoder import EncoderConfig, build_encoder, imagenet_weights
 from groups import D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from equinn_speed import machine  # noqa: E402
+from common import machine, write_report  # noqa: E402
 
 # physical variables per task, from (physics state [qpos, qvel, act], info)
 VARIABLES = {
@@ -85,7 +85,7 @@ def main() -> int:
     have_imagenet = imagenet_weights(EncoderConfig())[0] is not None
     sources = (["imagenet"] if have_imagenet else []) + ["in_domain", "random"]
     lines = [f"# Encoder probe — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine()}. Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
+             f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
              f"Fit on {4 * args.frames} frames (seeds 0–3), R² on {2 * args.frames} held-out frames (seeds 100–101).",
              "" if have_imagenet else "ImageNet weights are not available on this machine (no file, no network): not probed.",
              ""]
@@ -117,10 +117,7 @@ def main() -> int:
                 times.append(time.perf_counter() - t)
             row.append(f"{statistics.median(times) * 1e3:.1f} ms")
         lines.append(f"| {group} (order {group.order}) | " + " | ".join(row) + " |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report("\n".join(lines) + "\n", args.out)
     return 0
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import platform
 import statistics
 import subprocess
 import sys
@@ -20,6 +19,9 @@ import torch
 
 from equinn import EquivariantGRUCell, EquivariantLinear, expand_once
 from groups import D
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine, write_report  # noqa: E402
 
 
 def paired(a, b, rounds: int, warmup: int = 3):
@@ -86,18 +88,6 @@ def bench_construction(rounds: int):
     return statistics.median(times), float(cold.stdout.strip())
 
 
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, Python {platform.python_version()}"
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=60)
@@ -122,7 +112,7 @@ def main():
     lines = [
         f"# equinn speed — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine()}. Command: `python benchmarks/equinn_speed.py --rounds {args.rounds}`.",
+        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/equinn_speed.py --rounds {args.rounds}`.",
         "",
         "| layer | equivariant | plain torch | ratio | target |",
         "|---|---|---|---|---|",
@@ -133,10 +123,7 @@ def main():
         "All targets met." if all(ok) else "Targets missed: " + ", ".join(
             name for name, good in zip(["linear train", "linear eval", "GRU", "construction"], ok) if not good),
     ]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report("\n".join(lines) + "\n", args.out)
     return 0 if all(ok) else 1
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import platform
 import statistics
 import sys
 import time
@@ -21,6 +20,9 @@ import numpy as np
 
 import envs.manipulation as manipulation
 from envs.manipulation import experts
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine, write_report  # noqa: E402
 
 
 def speed(task: str, steps: int) -> tuple[float, float, float]:
@@ -63,18 +65,10 @@ def expert_success(task: str, episodes: int) -> tuple[float, float]:
     return float(np.mean(successes)), float(np.mean(lengths))
 
 
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+def pybullet_version() -> str:
     import pybullet
 
-    return f"{cpu}, Python {platform.python_version()}, pybullet API {pybullet.getAPIVersion()}"
+    return f"pybullet API {pybullet.getAPIVersion()}"
 
 
 def markdown(rows: list[dict]) -> list[str]:
@@ -98,7 +92,7 @@ def main():
     lines = [
         f"# Manipulation tasks — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine()}. Command: `{command}`. 64×64 depth images, action repeat 1, ≤ 100 steps an episode.",
+        f"Machine: {machine(pybullet_version())}. Command: `{command}`. 64×64 depth images, action repeat 1, ≤ 100 steps an episode.",
         "",
         "| task | env steps/s (random actions, resets included) | physics ms/step | render ms/frame | "
         f"expert success ({args.episodes} seeded episodes) | expert mean episode length |",
@@ -120,10 +114,7 @@ def main():
     ]
     for task in manipulation.TASKS:
         lines += ["", f"**{task}**", "", *markdown(manipulation.audit(task, args.samples, 0, args.audit_steps))]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report("\n".join(lines) + "\n", args.out)
     return 0 if ok else 1
 
 

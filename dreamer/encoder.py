@@ -49,9 +49,9 @@ class EncoderConfig:
     resolution: int = 64  # ψ's input side; the reference code upsampled to 224
     cache_dir: str = "~/.cache/equidreamer/encoders"
     # in-domain pretraining (dreamer.pretrain_encoder): frames from a random policy, autoencoding
-    pretrain_frames: int = 10000
-    pretrain_steps: int = 1500
-    pretrain_batch: int = 64
+    pretrain_frames: int = 5000
+    pretrain_steps: int = 400
+    pretrain_batch: int = 32
     pretrain_lr: float = 1e-3
     seed: int = 0
 
