@@ -3,8 +3,9 @@
     python benchmarks/encoder_probe.py        # writes benchmarks/results/encoder_probe.md
 
 Linear probe: ridge regression from the frame-averaged embedding of ONE frame to the physical state
-(positions and angles as cos/sin; velocities are not in one frame), fitted on frames from random-
-policy episodes of seeds 0–3 and scored (R²) on episodes of seeds 100–101, for each weight source.
+(positions and angles as cos/sin; velocities are not in one frame), fitted on frames from 40
+random-policy episodes (seeds 0–39) and scored (R²) on 20 other episodes (seeds 1000–1019), for each
+weight source. Many short episodes, because each reacher episode has its own target position.
 The in-domain encoder is pretrained on first use (cached afterwards). Cost: milliseconds per env
 step (one frame, all |G| views) for the order-2 and order-4 groups, at 64² and upsampled to 224².
 """
@@ -76,7 +77,7 @@ def ridge_r2(x_train, y_train, x_test, y_test) -> np.ndarray:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--frames", type=int, default=500, help="frames per episode seed")
+    parser.add_argument("--frames", type=int, default=60, help="frames per episode (from the start)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "encoder_probe.md")
     args = parser.parse_args()
@@ -86,12 +87,13 @@ def main() -> int:
     sources = (["imagenet"] if have_imagenet else []) + ["in_domain", "random"]
     lines = [f"# Encoder probe — {datetime.date.today().isoformat()}", "",
              f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
-             f"Fit on {4 * args.frames} frames (seeds 0–3), R² on {2 * args.frames} held-out frames (seeds 100–101).",
+             f"Fit on {40 * args.frames} frames (episodes of seeds 0–39), R² on {20 * args.frames} held-out frames "
+             "(seeds 1000–1019).",
              "" if have_imagenet else "ImageNet weights are not available on this machine (no file, no network): not probed.",
              ""]
     for task, names in VARIABLES.items():
-        train_x, train_y = collect(task, range(4), args.frames)
-        test_x, test_y = collect(task, (100, 101), args.frames)
+        train_x, train_y = collect(task, range(40), args.frames)
+        test_x, test_y = collect(task, range(1000, 1020), args.frames)
         group = envs.make(task).unwrapped.symmetry.group
         lines += [f"## {task} ({group})", "", "| weights | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]
