@@ -17,6 +17,8 @@ from groups import Group, group_from_name
 from .symmetry import Symmetry
 
 FAMILIES = ("envs.dmc", "envs.manipulation")
+for _family in FAMILIES:  # registers the gymnasium ids EquiDreamer/<task>-v0 (no simulator is imported)
+    importlib.import_module(_family)
 
 
 class UserError(ValueError):

@@ -1,0 +1,121 @@
+"""A DeepMind Control task from pixels as a ``gymnasium.Env`` (paper §5.1).
+
+- Observation: ``{"image": uint8 (3, S, S)}``, channels-first RGB from camera 0, row 0 at the top,
+  S = ``image_size`` (64). Space: ``gymnasium.spaces.Dict``.
+- Action: float32 in [−1, 1]^d (the suite's own bounds), held for ``action_repeat`` (2) control steps.
+- Steps: one ``step()`` is one *agent* step = ``action_repeat`` *env* steps (control steps of the
+  suite, the unit of the DMC benchmarks' "100k steps"). ``info["env_steps"]`` and
+  ``info["agent_steps"]`` count both since the reset; an episode is 1000 env steps, i.e. 500 agent
+  steps at repeat 2, and ends ``truncated`` (the suite's tasks never terminate).
+- Reward: the sum over the repeated env steps.
+- ``info["physics_state"]``: ``physics.get_state()`` ([qpos, qvel, act]) after the step, and for
+  reacher ``info["target_position"]`` (x, y of the target, which is not in qpos).
+- Seeding: ``reset(seed=s)`` reseeds the task's initial-state sampler; same seed and actions → same
+  frames and rewards.
+
+Only what the agent sees is computed: one frame per agent step (none inside the repeat) and no
+dm_control observation dict. Frames come from ``env.render()`` / the observation; do not call
+dm_control's ``physics.render`` in the same thread (see :func:`envs.dmc.render.standard_frames`).
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from dm_control import suite
+
+from ..symmetry import Symmetry
+from .domains import EPISODE_ENV_STEPS, SPLIT, domain, get_scene, set_scene
+from .render import PixelRenderer
+
+
+class DMCEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, task: str, group=None, action_repeat: int = 2, image_size: int = 64,
+                 exact_symmetry: bool = False, render_mode: str | None = None):
+        domain_name, task_name = SPLIT[task]
+        self.task_name = task
+        self.action_repeat = action_repeat
+        self.render_mode = render_mode
+        dm_env = suite.load(domain_name, task_name)
+        self.physics, self._task = dm_env.physics, dm_env.task
+        self._sub_steps = round(dm_env.control_timestep() / self.physics.timestep())
+        self.metadata = {**self.metadata, "render_fps": 1 / (dm_env.control_timestep() * action_repeat)}
+
+        spec = dm_env.action_spec()
+        if not (np.all(spec.minimum == -1) and np.all(spec.maximum == 1)):
+            raise NotImplementedError(f"{task}: actions bounded by {spec.minimum}..{spec.maximum}, not [-1, 1]")
+        self._domain = domain(domain_name, spec.shape[0])
+        G = self._domain.group
+        symmetry = Symmetry(G, self._domain.action, {"image": G.trivial * 3}, state=self._domain.state)
+        self.symmetry = symmetry if group is None else symmetry.restrict(group)
+
+        self.action_space = gym.spaces.Box(-1.0, 1.0, spec.shape, np.float32)
+        self.observation_space = gym.spaces.Dict(
+            {"image": gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8)}
+        )
+        self._render = PixelRenderer(self.physics, image_size, exact_symmetry)
+        self.env_steps = self.agent_steps = 0
+
+    # -- gymnasium API -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options=None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._task.random.seed(seed)
+        with self.physics.reset_context():
+            self._task.initialize_episode(self.physics)
+        self.env_steps = self.agent_steps = 0
+        return self.observe(), self._info()
+
+    def step(self, action):
+        action = np.asarray(action, np.float64)
+        reward, discount = 0.0, None
+        for _ in range(self.action_repeat):
+            reward += self._advance(action)
+            self.env_steps += 1
+            discount = self._task.get_termination(self.physics)
+            if discount is not None or self.env_steps >= EPISODE_ENV_STEPS:
+                break
+        self.agent_steps += 1
+        terminated = bool(discount == 0.0)
+        truncated = not terminated and (discount is not None or self.env_steps >= EPISODE_ENV_STEPS)
+        return self.observe(), reward, terminated, truncated, self._info()
+
+    def render(self):
+        """The current camera-0 frame, (S, S, 3) uint8 (channels last, as gymnasium expects)."""
+        return self._render()
+
+    def close(self):
+        self._render.close()
+
+    # -- the scene, for the symmetry audit and tests ---------------------------------------------------
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current scene: renders one frame."""
+        return {"image": np.ascontiguousarray(self._render().transpose(2, 0, 1))}
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """The scene state that ``symmetry.state`` maps: ``physics_state`` (+ ``target_position``)."""
+        return get_scene(self.physics, self._domain.target_geom)
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        set_scene(self.physics, self._domain.target_geom, state)
+
+    def rollout(self, state: dict[str, np.ndarray], actions: np.ndarray) -> tuple[list[dict], np.ndarray]:
+        """From ``state``, one action per *env* step (no repeat, no rendering): the states after each
+        step and the rewards. Leaves the scene at the last state; the step counters are untouched."""
+        self.set_state(state)
+        states, rewards = [], []
+        for action in np.asarray(actions, np.float64):
+            rewards.append(self._advance(action))
+            states.append(self.get_state())
+        return states, np.array(rewards)
+
+    def _advance(self, action: np.ndarray) -> float:
+        # dm_control's Environment.step without its observation dict, which the agent never sees.
+        self._task.before_step(action, self.physics)
+        self.physics.step(self._sub_steps)
+        self._task.after_step(self.physics)
+        return float(self._task.get_reward(self.physics))
+
+    def _info(self) -> dict:
+        return {"env_steps": self.env_steps, "agent_steps": self.agent_steps, **self.get_state()}
