@@ -2,17 +2,23 @@
 import pytest
 import torch
 
-from dreamer import Agent, ModelConfig
+from dreamer import Agent, ModelConfig, make_agent
+from envs.dmc.domains import DOMAINS
+from envs.manipulation.tasks import SYMMETRY as MANIPULATION
 from envs.symmetry import Symmetry
-from groups import C, D
 
-# The action representations the tasks declare: cartpole/acrobot (D_1 sign), cup catch (D_1 standard),
+# The symmetries the tasks declare (envs): cartpole/acrobot (D_1 sign), cup catch (D_1 standard),
 # reacher (D_2, torques negate under both mirrors), manipulation (C_4: p, (dx, dy), dz, dθ).
+def _declared(domain):
+    d = DOMAINS[domain]
+    return Symmetry(d.group, d.action, {"image": d.group.trivial * 3})
+
+
 SYMMETRIES = {
-    "cartpole D_1": Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3}),
-    "cup D_1": Symmetry(D(1), D(1).standard, {"image": D(1).trivial * 3}),
-    "reacher D_2": Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3}),
-    "manipulation C_4": Symmetry(C(4), C(4).trivial + C(4).standard + C(4).trivial * 2, {"image": C(4).trivial}),
+    "cartpole D_1": _declared("cartpole"),
+    "cup D_1": _declared("ball_in_cup"),
+    "reacher D_2": _declared("reacher"),
+    "manipulation C_4": MANIPULATION,
 }
 SMALL = ModelConfig(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
 RTOL = 1e-5  # float32, whole model: several layers of rounding at width ≤ 64
@@ -179,3 +185,10 @@ def test_bad_agent_names_valid_ones():
         Agent("dreamer", SYMMETRIES["cartpole D_1"], SMALL)
     with pytest.raises(ValueError, match="unknown model setting"):
         SMALL.replace(unitz=3)
+
+
+@pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
+def test_make_agent_for_declared_tasks(kind):
+    for task, group in [("cartpole_swingup", "D_1"), ("reacher_easy", "D_2"), ("block_pulling", "C_4")]:
+        agent = make_agent(task, kind, SMALL)
+        assert str(agent.symmetry.group) == (group if kind == "equidreamer" else "C_1")
