@@ -128,10 +128,9 @@ class Setup:
 
     def observe(self, obs: dict) -> np.ndarray:
         """What the replay and the policy get for one observation: its embedding, or the frame."""
-        image = torch.from_numpy(obs["image"][None])
         if self.encoder is None:
             return obs["image"]
-        return self.encoder(image)[0].half().cpu().numpy()
+        return self.encoder(torch.from_numpy(obs["image"][None]))[0].half().cpu().numpy()
 
     def obs_batch(self, x: np.ndarray) -> dict:
         key = next(iter(self.obs_spec))
