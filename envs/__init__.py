@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib
 
-from groups import Group, group_from_name
+from groups import Group
 
 from .symmetry import Symmetry
 
@@ -40,12 +40,7 @@ def make(task: str, group: str | Group | None = None, **options):
     family = tasks().get(task)
     if family is None:
         raise UserError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(tasks()))}")
-    if isinstance(group, str):
-        try:
-            group = group_from_name(group)
-        except ValueError as e:
-            raise UserError(str(e)) from None
-    return importlib.import_module(family).make(task, group, **options)
+    return importlib.import_module(family).make(task, group, **options)  # a group name is parsed there
 
 
 __all__ = ["make", "tasks", "Symmetry", "UserError", "FAMILIES"]
