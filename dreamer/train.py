@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -75,8 +76,12 @@ def parse(argv: list[str]) -> TrainConfig:
         merged = OmegaConf.merge(base, OmegaConf.from_dotlist(argv))
         cfg = OmegaConf.to_object(merged)
     except ConfigKeyError as e:
-        key = str(e).split("'")[1] if "'" in str(e) else str(e)
-        section = next((f.name for f in dataclasses.fields(TrainConfig) if arg_in(argv, f.name + ".")), None)
+        # OmegaConf says "Key 'unitz' not in 'ModelConfig'": name the valid keys of that section
+        found = re.search(r"Key '([^']+)' not in '(\w+)'", str(e))
+        key, owner = found.groups() if found else (str(e), "TrainConfig")
+        sections = {type(getattr(TrainConfig(), f.name)).__name__: f.name for f in dataclasses.fields(TrainConfig)
+                    if dataclasses.is_dataclass(getattr(TrainConfig(), f.name))}
+        section = sections.get(owner)
         valid = dataclasses.fields(getattr(TrainConfig(), section) if section else TrainConfig)
         raise UserError(f"unknown key {key!r}; valid keys{' of ' + section if section else ''}: "
                         f"{', '.join(f.name for f in valid)}") from None
@@ -92,10 +97,6 @@ def parse(argv: list[str]) -> TrainConfig:
         if getattr(cfg, name) < 1:
             raise UserError(f"{name} must be >= 1, got {getattr(cfg, name)}")
     return cfg
-
-
-def arg_in(argv: list[str], prefix: str) -> bool:
-    return any(a.startswith(prefix) for a in argv)
 
 
 def resolve_device(name: str) -> torch.device:

@@ -72,6 +72,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     for args, message in [
         (["task=nope"], "valid tasks:"),
         (["stepz=3"], "unknown key 'stepz'; valid keys: task, agent"),
+        (["model.units=8", "stepz=3"], "unknown key 'stepz'; valid keys: task, agent"),
         (["model.unitz=3"], "unknown key 'unitz'; valid keys of model: units"),
         (["agent=dreamer"], "valid: equidreamer, dreamer_plus, dreamerv3"),
         (["steps=many"], "could not be converted"),
