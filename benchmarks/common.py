@@ -1,6 +1,7 @@
 """What every benchmark script shares: a description of the machine, and writing its report."""
 from __future__ import annotations
 
+import argparse
 import platform
 from pathlib import Path
 
@@ -22,3 +23,17 @@ def write_report(text: str, path: Path) -> None:
     print(text)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
+
+
+def arguments(doc: str, report: str, rounds: int, extra=None) -> argparse.Namespace:
+    """The options every speed script takes (--rounds, --threads, --out), applied: torch threads, seed 0."""
+    import torch
+
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=rounds)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / f"{report}.md")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    return args

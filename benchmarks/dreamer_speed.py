@@ -10,7 +10,6 @@ Dreamer+ (C_1 at equal parameter count, the paper's ablation).
 """
 from __future__ import annotations
 
-import argparse
 import datetime
 import math
 import statistics
@@ -25,7 +24,7 @@ from envs.symmetry import Symmetry
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from common import arguments, machine, write_report  # noqa: E402
 
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
@@ -64,13 +63,7 @@ def time_updates(agent: Agent, rounds: int) -> tuple[float, float]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "dreamer_speed.md")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
+    args = arguments(__doc__, "dreamer_speed", rounds=5)
 
     contenders = [
         ("EquiDreamer, D_1 (cartpole)", Agent("equidreamer", CARTPOLE)),

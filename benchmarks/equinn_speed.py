@@ -7,7 +7,6 @@ hits both alike) and report medians; ratios are equivariant / plain.
 """
 from __future__ import annotations
 
-import argparse
 import datetime
 import statistics
 import subprocess
@@ -21,7 +20,7 @@ from equinn import EquivariantGRUCell, EquivariantLinear, expand_once
 from groups import D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from common import arguments, machine, write_report  # noqa: E402
 
 
 def paired(a, b, rounds: int, warmup: int = 3):
@@ -89,13 +88,7 @@ def bench_construction(rounds: int):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rounds", type=int, default=60)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "equinn_speed.md")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
+    args = arguments(__doc__, "equinn_speed", rounds=60)
 
     (lin_e, lin_p), (ev_e, ev_p) = bench_linear(args.rounds)
     gru_e, gru_p = bench_gru(max(10, args.rounds // 3))

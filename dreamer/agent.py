@@ -31,7 +31,7 @@ class Agent(nn.Module):
         super().__init__()
         if kind not in AGENTS:
             raise ValueError(f"unknown agent {kind!r}; valid: {', '.join(AGENTS)}")
-        self.kind, self.cfg = kind, cfg
+        self.kind, self.cfg, self.image_shape = kind, cfg, tuple(image_shape)
         self.symmetry = symmetry if kind == "equidreamer" else symmetry.restrict(C(1))
         G = self.symmetry.group
         rho_action = self.symmetry.action

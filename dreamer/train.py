@@ -30,7 +30,7 @@ import torch
 import envs
 from envs import UserError
 
-from .agent import Agent
+from .agent import make_agent
 from .config import AGENTS, ModelConfig
 from .encoder import EncoderConfig, EncoderWeightsError, build_encoder
 from .replay import Replay
@@ -112,17 +112,14 @@ class Setup:
 
     def __init__(self, cfg: TrainConfig, device: torch.device, log=print):
         self.cfg, self.device = cfg, device
-        probe = self.make_env()
-        symmetry, image_space = probe.unwrapped.symmetry, probe.observation_space["image"]
-        self.action_dim = probe.action_space.shape[0]
-        probe.close()
-        self.agent = Agent(cfg.agent, symmetry, cfg.model, image_shape=tuple(image_space.shape)).to(device)
+        self.agent = make_agent(cfg.task, cfg.agent, cfg.model).to(device)
+        self.action_dim = self.agent.symmetry.action.dim
         self.encoder = None
         if cfg.agent != "dreamerv3":  # embeddings from the frozen encoder, computed once per observation
             self.encoder = build_encoder(cfg.encoder, self.agent.symmetry.group, cfg.task, log=log).to(device)
             self.obs_spec = {"embed": ((self.encoder.rho_out.dim,), np.float16)}
         else:
-            self.obs_spec = {"image": (tuple(image_space.shape), np.uint8)}
+            self.obs_spec = {"image": (self.agent.image_shape, np.uint8)}
 
     def make_env(self):
         return envs.make(self.cfg.task, action_repeat=self.cfg.action_repeat)
