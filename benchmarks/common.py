@@ -2,20 +2,9 @@
 from __future__ import annotations
 
 import argparse
-import platform
 from pathlib import Path
 
-
-def machine(*extra: str) -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return ", ".join([cpu, f"Python {platform.python_version()}", *extra])
+from dreamer.report import machine  # noqa: F401 - shared with the training report
 
 
 def write_report(text: str, path: Path) -> None:

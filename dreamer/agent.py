@@ -21,24 +21,31 @@ from groups import C
 
 from .actor_critic import ActorCritic
 from .config import AGENTS, ModelConfig
+from .observations import DMC_PIXELS, IMAGE, ObservationLayout
 from .rssm import State
 from .world_model import WorldModel
 
 
 class Agent(nn.Module):
     def __init__(self, kind: str, symmetry: Symmetry, cfg: ModelConfig = ModelConfig(),
-                 embed_fields: int = 512, image_shape: tuple[int, int, int] = (3, 64, 64)):
+                 embed_fields: int = 512, layout: ObservationLayout = DMC_PIXELS):
         super().__init__()
         if kind not in AGENTS:
             raise ValueError(f"unknown agent {kind!r}; valid: {', '.join(AGENTS)}")
-        self.kind, self.cfg, self.image_shape = kind, cfg, tuple(image_shape)
+        self.kind, self.cfg, self.layout = kind, cfg, layout
         self.symmetry = symmetry if kind == "equidreamer" else symmetry.restrict(C(1))
         G = self.symmetry.group
         rho_action = self.symmetry.action
+        # every observation key but the image is a vector read with its declared representation
+        vectors = {k: rho for k, rho in self.symmetry.observation.items() if k != IMAGE}
+        if {k: rho.dim for k, rho in vectors.items()} != layout.vectors:
+            raise ValueError(f"the symmetry declares vectors {sorted(vectors)} but the observation layout has "
+                             f"{sorted(layout.vectors)} (sizes must match too)")
         if kind == "dreamerv3":
-            self.world_model = WorldModel(G, rho_action, "image", cfg, image_shape=image_shape)
+            self.world_model = WorldModel(G, rho_action, "image", cfg, image_shape=layout.image_shape, vectors=vectors)
         else:
-            self.world_model = WorldModel(G, rho_action, "embedding", cfg, rho_embed=G.regular * embed_fields)
+            self.world_model = WorldModel(G, rho_action, "embedding", cfg, rho_embed=G.regular * embed_fields,
+                                          vectors=vectors)
         self.actor_critic = ActorCritic(self.world_model.rho_feat, rho_action, self.world_model.rho_hidden, cfg)
         self.model_opt = torch.optim.Adam(self.world_model.parameters(), lr=cfg.model_lr)
         self.actor_opt = torch.optim.Adam(self.actor_critic.actor.parameters(), lr=cfg.actor_lr)
@@ -52,7 +59,7 @@ class Agent(nn.Module):
             explore: bool) -> tuple[torch.Tensor, State]:
         """One step of acting for a batch of envs: the posterior from (state, a_{t-1}, observation),
         then an action — sampled (``explore``) or the policy's mode. ``obs`` holds "embed" (B, ρ_e.dim)
-        or "image" (B, C, H, W); returns the action in [−1, 1] and the new state."""
+        or "image" (B, C, H, W) uint8, and any vectors (B, n); returns the action in [−1, 1] and the new state."""
         step = {k: v[None] for k, v in obs.items()}  # a sequence of length 1
         embed = self.world_model.obs_model.embed(step)
         noise = None if explore else torch.zeros(1, *prev_action.shape[:1], self.world_model.rssm.rho_stoch.dim,
@@ -104,7 +111,7 @@ def make_agent(task: str, agent: str = "equidreamer", cfg: ModelConfig = ModelCo
         raise ValueError(f"unknown agent {agent!r}; valid: {', '.join(AGENTS)}")
     env = envs.make(task)
     try:
-        symmetry, image_shape = env.unwrapped.symmetry, env.observation_space["image"].shape
+        symmetry, layout = env.unwrapped.symmetry, ObservationLayout.of(env.observation_space)
     finally:
         env.close()
-    return Agent(agent, symmetry, cfg, embed_fields, tuple(image_shape))
+    return Agent(agent, symmetry, cfg, embed_fields, layout)

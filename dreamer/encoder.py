@@ -65,20 +65,23 @@ class EncoderConfig:
 
 
 class Upsampled(nn.Module):
-    """ψ at ``resolution``: bilinear resize first (it commutes with flips and quarter turns)."""
+    """ψ at ``resolution``: bilinear resize first (it commutes with flips and quarter turns); a
+    one-channel image (a depth map) is repeated to ψ's three channels, as ImageNet models read grey."""
 
     def __init__(self, net: ResNet18, resolution: int):
         super().__init__()
         self.net, self.resolution = net, resolution
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
+        if image.shape[-3] == 1:
+            image = image.expand(*image.shape[:-3], 3, *image.shape[-2:])
         if image.shape[-1] != self.resolution:
             image = F.interpolate(image, size=(self.resolution, self.resolution), mode="bilinear", align_corners=False)
         return self.net(image)
 
 
 class FrozenEncoder(nn.Module):
-    """uint8 frames (N, 3, H, W) → Ψ embeddings (N, 512·|G|) in ``group.regular * 512``."""
+    """uint8 frames (N, 3 or 1, H, W) → Ψ embeddings (N, 512·|G|) in ``group.regular * 512``."""
 
     def __init__(self, net: ResNet18, group: Group, resolution: int = 64, source: str = ""):
         super().__init__()

@@ -1,5 +1,6 @@
-"""``python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…]``:
-the trained agent of a run directory, E episodes with the policy's mode, returns printed as JSON."""
+"""``python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]``:
+the trained agent of a run directory, E episodes with the policy's mode, returns printed as JSON;
+``video=eval.gif`` also writes the first episode as a GIF (:mod:`dreamer.video`)."""
 from __future__ import annotations
 
 import json
@@ -14,10 +15,10 @@ from envs import UserError
 from .encoder import EncoderWeightsError
 from .train import CHECKPOINT, Setup, evaluate_policy, load_checkpoint, resolve_device
 
-KEYS = ("logdir", "episodes", "seed", "device")
+KEYS = ("logdir", "episodes", "seed", "device", "video")
 
 
-def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto") -> list[float]:
+def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None) -> list[float]:
     path = Path(logdir) / CHECKPOINT
     if not path.is_file():
         raise UserError(f"no checkpoint in {logdir} (expected {path}); train first with python -m dreamer.train")
@@ -28,7 +29,7 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     setup.agent.load_state_dict(ckpt["agent"])
     env = setup.make_env()
     try:
-        return evaluate_policy(setup, env, episodes, seed=seed)
+        return evaluate_policy(setup, env, episodes, seed=seed, video=None if video is None else Path(video))
     finally:
         env.close()
 
@@ -45,14 +46,18 @@ def main(argv: list[str]) -> int:
             raise UserError("give logdir=<run directory>")
         for key in ("episodes", "seed"):
             if key in options:
-                if not options[key].isdigit():
-                    raise UserError(f"{key} must be a non-negative integer, got {options[key]!r}")
+                if not options[key].isdigit() or (key == "episodes" and int(options[key]) < 1):
+                    raise UserError(f"{key} must be a {'positive' if key == 'episodes' else 'non-negative'} integer, "
+                                    f"got {options[key]!r}")
                 options[key] = int(options[key])
         returns = evaluate(**options)
     except (UserError, EncoderWeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(json.dumps({"returns": returns, "mean": float(np.mean(returns)), "std": float(np.std(returns))}))
+    report = {"returns": returns, "mean": float(np.mean(returns)), "std": float(np.std(returns))}
+    if "video" in options:
+        report["video"] = options["video"]
+    print(json.dumps(report))
     return 0
 
 

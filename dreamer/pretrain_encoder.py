@@ -24,16 +24,18 @@ from groups import transform_image
 
 from .encoder import EncoderConfig, Upsampled, cache_path
 from .networks import ConvDecoder
+from .observations import ObservationLayout
 from .resnet import ResNet18
 
 
 def collect_frames(task: str, n: int, seed: int) -> tuple[torch.Tensor, "object"]:
-    """``n`` uint8 frames (n, 3, H, W) from uniformly random actions, and the task's symmetry."""
+    """``n`` uint8 frames (n, C, H, W) from uniformly random actions, and the task's symmetry."""
     env = envs.make(task)
+    layout = ObservationLayout.of(env.observation_space)
     rng = np.random.default_rng(seed)
     frames, (obs, _) = [], env.reset(seed=seed)
     while len(frames) < n:
-        frames.append(obs["image"])
+        frames.append(layout.pixels(obs["image"]))
         obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
         if terminated or truncated:
             obs, _ = env.reset()

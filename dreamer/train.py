@@ -22,6 +22,7 @@ import re
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Optional
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from .agent import make_agent
 from .config import AGENTS, ModelConfig
 from .encoder import EncoderConfig, EncoderWeightsError, build_encoder
 from .replay import Replay
+from .video import write_gif
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -44,7 +46,7 @@ class TrainConfig:
     agent: str = "equidreamer"
     seed: int = 0
     steps: int = 100_000            # environment steps (action repeat included)
-    action_repeat: int = 2
+    action_repeat: Optional[int] = None  # None: the task's own (DMC 2, manipulation 1)
     prefill: int = 5_000            # environment steps of uniformly random actions before training
     train_ratio: float = 512.0      # replayed steps per agent step
     batch: int = 16
@@ -52,6 +54,7 @@ class TrainConfig:
     capacity: int = 500_000         # replay capacity in agent steps
     eval_every: int = 10_000        # environment steps
     eval_episodes: int = 5
+    eval_video: bool = False        # a GIF of each evaluation's first episode in <logdir>/videos/
     checkpoint_every: int = 10_000  # environment steps
     log_every: int = 1_000          # environment steps
     logdir: str = ""                # default runs/<task>-<agent>-<seed>
@@ -94,7 +97,7 @@ def parse(argv: list[str]) -> TrainConfig:
     if cfg.device not in ("auto", "cpu") and not cfg.device.startswith("cuda"):
         raise UserError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     for name in ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every", "log_every", "action_repeat"):
-        if getattr(cfg, name) < 1:
+        if getattr(cfg, name) is not None and getattr(cfg, name) < 1:
             raise UserError(f"{name} must be >= 1, got {getattr(cfg, name)}")
     return cfg
 
@@ -113,26 +116,31 @@ class Setup:
     def __init__(self, cfg: TrainConfig, device: torch.device, log=print):
         self.cfg, self.device = cfg, device
         self.agent = make_agent(cfg.task, cfg.agent, cfg.model).to(device)
+        self.layout = self.agent.layout
         self.action_dim = self.agent.symmetry.action.dim
         self.encoder = None
         if cfg.agent != "dreamerv3":  # embeddings from the frozen encoder, computed once per observation
             self.encoder = build_encoder(cfg.encoder, self.agent.symmetry.group, cfg.task, log=log).to(device)
             self.obs_spec = {"embed": ((self.encoder.rho_out.dim,), np.float16)}
         else:
-            self.obs_spec = {"image": (self.agent.image_shape, np.uint8)}
+            self.obs_spec = {"image": (self.layout.image_shape, np.uint8)}
+        self.obs_spec.update(self.layout.vector_spec())
 
     def make_env(self):
         return envs.make(self.cfg.task, action_repeat=self.cfg.action_repeat)
 
-    def observe(self, obs: dict) -> np.ndarray:
-        """What the replay and the policy get for one observation: its embedding, or the frame."""
+    def observe(self, obs: dict) -> dict[str, np.ndarray]:
+        """What the replay and the policy get for one observation: the image's embedding (or the
+        uint8 frame, for DreamerV3) and the vectors."""
+        pixels = self.layout.pixels(obs["image"])
         if self.encoder is None:
-            return obs["image"]
-        return self.encoder(torch.from_numpy(obs["image"][None]))[0].half().cpu().numpy()
+            image = {"image": pixels}
+        else:
+            image = {"embed": self.encoder(torch.from_numpy(pixels[None]))[0].half().cpu().numpy()}
+        return {**image, **{k: np.asarray(obs[k], np.float32) for k in self.layout.vectors}}
 
-    def obs_batch(self, x: np.ndarray) -> dict:
-        key = next(iter(self.obs_spec))
-        return {key: torch.from_numpy(np.asarray(x)[None]).to(self.device)}
+    def obs_batch(self, x: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {k: torch.from_numpy(np.asarray(v)[None]).to(self.device) for k, v in x.items()}
 
 
 class Policy:
@@ -144,7 +152,7 @@ class Policy:
     def reset(self) -> None:
         self.state, self.prev_action = None, np.zeros_like(self.prev_action)
 
-    def __call__(self, x: np.ndarray, is_first: bool, explore: bool) -> np.ndarray:
+    def __call__(self, x: dict[str, np.ndarray], is_first: bool, explore: bool) -> np.ndarray:
         agent, device = self.setup.agent, self.setup.device
         prev = torch.from_numpy(self.prev_action[None]).to(device)
         action, self.state = agent.act(self.setup.obs_batch(x), prev, torch.tensor([float(is_first)], device=device),
@@ -153,37 +161,58 @@ class Policy:
         return self.prev_action
 
 
-def evaluate_policy(setup: Setup, env, episodes: int, seed: int) -> list[float]:
-    """Returns of ``episodes`` episodes with the policy's mode (no exploration noise)."""
+def evaluate_policy(setup: Setup, env, episodes: int, seed: int, video: Path | None = None) -> list[float]:
+    """Returns of ``episodes`` episodes with the policy's mode (no exploration noise); with
+    ``video``, the first episode's observations are written there as a GIF."""
     setup.agent.eval()
-    actor, returns = Policy(setup), []
+    actor, returns, frames = Policy(setup), [], []
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         actor.reset()
         total, first, done = 0.0, True, False
         while not done:
+            if video is not None and episode == 0:
+                frames.append(setup.layout.pixels(obs["image"]))
             action = actor(setup.observe(obs), first, explore=False)
             obs, reward, terminated, truncated, _ = env.step(action)
             total, first, done = total + reward, False, terminated or truncated
         returns.append(total)
+    if video is not None:
+        frames.append(setup.layout.pixels(obs["image"]))
+        write_gif(frames, video, fps=env.metadata.get("render_fps") or 10)
     return returns
 
 
 class Logger:
-    """Metrics as JSON lines (metrics.jsonl) and TensorBoard scalars (tb/)."""
+    """Metrics as JSON lines (metrics.jsonl) and TensorBoard scalars (tb/). Every row carries
+    ``wall_s``, the run's training time so far (summed over resumed sittings, pauses excluded).
 
-    def __init__(self, logdir: Path):
+    Resuming from a checkpoint at ``resume_step`` drops what was logged after it (the steps a
+    killed run lost and will redo), so each step appears once in both logs."""
+
+    def __init__(self, logdir: Path, wall_s: float = 0.0, resume_step: int | None = None):
         from torch.utils.tensorboard import SummaryWriter
 
-        self.file = open(logdir / "metrics.jsonl", "a")
-        self.tb = SummaryWriter(str(logdir / "tb"))
+        path = logdir / "metrics.jsonl"
+        if resume_step is not None and path.exists():
+            kept = [line for line in path.read_text().splitlines(keepends=True)
+                    if line.strip() and json.loads(line)["env_steps"] <= resume_step]
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text("".join(kept))
+            os.replace(tmp, path)
+        self.file = open(path, "a")
+        self.tb = SummaryWriter(str(logdir / "tb"), purge_step=None if resume_step is None else resume_step + 1)
+        self.wall_offset, self.start = wall_s, time.perf_counter()
+
+    def wall_s(self) -> float:
+        return self.wall_offset + time.perf_counter() - self.start
 
     def write(self, env_steps: int, metrics: dict) -> None:
-        row = {"env_steps": env_steps, **{k: float(v) for k, v in metrics.items()}}
+        row = {"env_steps": env_steps, "wall_s": round(self.wall_s(), 2), **{k: float(v) for k, v in metrics.items()}}
         self.file.write(json.dumps(row) + "\n")
         self.file.flush()
         for k, v in row.items():
-            if k != "env_steps":
+            if k not in ("env_steps", "wall_s"):
                 self.tb.add_scalar(k, v, env_steps)
 
     def close(self) -> None:
@@ -214,6 +243,8 @@ def load_checkpoint(path: Path, cfg: TrainConfig | None = None) -> dict:
 
 
 def train(cfg: TrainConfig) -> dict:
+    if cfg.action_repeat is None:
+        cfg = dataclasses.replace(cfg, action_repeat=envs.default_action_repeat(cfg.task))
     torch.set_num_threads(cfg.threads)
     device = resolve_device(cfg.device)
     logdir = Path(cfg.logdir or f"runs/{cfg.task}-{cfg.agent}-{cfg.seed}")
@@ -238,12 +269,13 @@ def train(cfg: TrainConfig) -> dict:
         replay.restore(total=ckpt["replay_total"])
         print(f"resuming {logdir} at {counters['env_steps']} env steps", file=sys.stderr)
     (logdir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1))
-    logger = Logger(logdir)
+    logger = Logger(logdir, counters.get("wall_s", 0.0), None if ckpt is None else counters["env_steps"])
     env, eval_env = setup.make_env(), setup.make_env()
     actor = Policy(setup)
     updates_per_agent_step = cfg.train_ratio / (cfg.batch * cfg.length)
 
     def save() -> None:
+        counters["wall_s"] = logger.wall_s()
         replay.checkpoint()
         state = {"config": cfg, "counters": dict(counters), "agent": agent.state_dict(),
                  "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
@@ -264,8 +296,8 @@ def train(cfg: TrainConfig) -> dict:
     train_metrics, start, start_updates = {}, time.perf_counter(), counters["updates"]
     while counters["env_steps"] < cfg.steps:
         x = setup.observe(obs)  # the encoder's only run on this observation
-        replay.add({next(iter(setup.obs_spec)): x, "action": actor.prev_action, "reward": reward,
-                    "cont": 0.0 if terminated else 1.0, "is_first": first})
+        replay.add({**x, "action": actor.prev_action, "reward": reward, "cont": 0.0 if terminated else 1.0,
+                    "is_first": first})
         if counters["env_steps"] < cfg.prefill:
             action = rng.uniform(-1, 1, setup.action_dim).astype(np.float32)
             actor.prev_action = action
@@ -277,8 +309,8 @@ def train(cfg: TrainConfig) -> dict:
         counters["agent_steps"] += 1
         counters["env_steps"] += cfg.action_repeat
         if terminated or truncated:
-            replay.add({next(iter(setup.obs_spec)): setup.observe(obs), "action": action, "reward": reward,
-                        "cont": 0.0 if terminated else 1.0, "is_first": False})
+            replay.add({**setup.observe(obs), "action": action, "reward": reward, "cont": 0.0 if terminated else 1.0,
+                        "is_first": False})
             counters["episodes"] += 1
             last["train/return"] = episode_return
             logger.write(counters["env_steps"], {"train/return": episode_return})
@@ -295,7 +327,8 @@ def train(cfg: TrainConfig) -> dict:
                 counters["update_credit"] -= 1
         steps = counters["env_steps"]
         if cfg.eval_episodes and (steps % cfg.eval_every < cfg.action_repeat or steps >= cfg.steps):
-            returns = evaluate_policy(setup, eval_env, cfg.eval_episodes, seed=10**9 + steps)
+            video = logdir / "videos" / f"eval_{steps:07d}.gif" if cfg.eval_video else None
+            returns = evaluate_policy(setup, eval_env, cfg.eval_episodes, seed=10**9 + steps, video=video)
             last["eval/return"] = float(np.mean(returns))
             logger.write(steps, {"eval/return": last["eval/return"], "eval/return_std": float(np.std(returns))})
         if steps % cfg.log_every < cfg.action_repeat and train_metrics:

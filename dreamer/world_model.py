@@ -8,6 +8,10 @@ The observation model is the one difference between the agents:
   L_obs = 1 − cos(ê_t, e_t) (eq. 7), invariant since ρ_e is orthogonal.
 - :class:`ImageReconstruction` (DreamerV3): a CNN encoder trained end-to-end gives e_t from pixels,
   a CNN decoder reconstructs them, L_obs = squared error summed over pixels.
+Vector observations (the gripper pose of the manipulation tasks) join the embedding as fields of
+their declared representation, and are predicted back with a squared error — in their own
+coordinates for the equivariant model (orthogonal ρ: the error is invariant), of symlog values for
+DreamerV3 (its vector decoder).
 Reward (two-hot over symlog bins) and continue (Bernoulli) heads are invariant MLPs.
 """
 from __future__ import annotations
@@ -17,10 +21,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from equinn import EquivariantMLP
-from groups import Group, Representation
+from groups import Group, Representation, direct_sum
 
 from .config import ModelConfig, fields
-from .distributions import TwoHot, bernoulli_log_prob, gaussian_kl
+from .distributions import TwoHot, bernoulli_log_prob, gaussian_kl, symlog
 from .networks import ConvDecoder, ConvEncoder
 from .rssm import RSSM, State
 
@@ -28,44 +32,67 @@ from .rssm import RSSM, State
 class EmbeddingPrediction(nn.Module):
     """ê_t = f(h_t, z_t) ∈ ρ_e, loss 1 − cos(ê_t, e_t) against the cached frame-averaged embedding (eq. 7)."""
 
-    def __init__(self, rho_feat: Representation, rho_embed: Representation, rho_hidden: Representation, layers: int):
+    def __init__(self, rho_feat: Representation, rho_image: Representation, vectors: dict[str, Representation],
+                 rho_hidden: Representation, layers: int):
         super().__init__()
-        self.rho_embed = rho_embed
-        self.predictor = EquivariantMLP(rho_feat, rho_embed, hidden=rho_hidden, layers=layers)
+        self.vectors = dict(vectors)
+        self.rho_embed = direct_sum(rho_image, *self.vectors.values())
+        self.image_dim = rho_image.dim
+        self.predictor = EquivariantMLP(rho_feat, self.rho_embed, hidden=rho_hidden, layers=layers)
 
     def embed(self, batch: dict) -> torch.Tensor:
-        return batch["embed"].float()
+        parts = [batch["embed"].float(), *(batch[k].float() for k in self.vectors)]
+        return parts[0] if len(parts) == 1 else torch.cat(parts, -1)
 
     def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
-        return 1 - F.cosine_similarity(self.predictor(feat), embed, dim=-1)
+        pred = self.predictor(feat)
+        d = self.image_dim
+        loss = 1 - F.cosine_similarity(pred[..., :d], embed[..., :d], dim=-1)
+        if self.vectors:
+            loss = loss + (pred[..., d:] - embed[..., d:]).pow(2).sum(-1)
+        return loss
 
 
 class ImageReconstruction(nn.Module):
-    """DreamerV3's pixel path: CNN encoder (trained with the model) and CNN decoder."""
+    """DreamerV3's pixel path: CNN encoder (trained with the model) and CNN decoder; vectors enter
+    as symlog values and are decoded by an MLP."""
 
-    def __init__(self, rho_feat: Representation, image_shape: tuple[int, int, int], depth: int):
+    def __init__(self, rho_feat: Representation, image_shape: tuple[int, int, int], depth: int,
+                 vectors: dict[str, Representation], rho_hidden: Representation, layers: int):
         super().__init__()
+        self.vectors = {k: rho.dim for k, rho in vectors.items()}
         self.encoder = ConvEncoder(image_shape, depth)
         self.decoder = ConvDecoder(rho_feat.dim, image_shape, depth)
-        self.rho_embed = rho_feat.group.trivial * self.encoder.out_dim
+        n_vector = sum(self.vectors.values())
+        if n_vector:
+            self.vector_decoder = EquivariantMLP(rho_feat, rho_feat.group.trivial * n_vector, rho_hidden, layers)
+        self.rho_embed = rho_feat.group.trivial * (self.encoder.out_dim + n_vector)
 
     @staticmethod
     def _pixels(batch: dict) -> torch.Tensor:
         return batch["image"].float() / 255.0 - 0.5
 
+    def _vectors(self, batch: dict) -> list[torch.Tensor]:
+        return [symlog(batch[k].float()) for k in self.vectors]
+
     def embed(self, batch: dict) -> torch.Tensor:
         image = self._pixels(batch)
-        return self.encoder(image.flatten(0, 1)).unflatten(0, image.shape[:2])
+        features = self.encoder(image.flatten(0, 1)).unflatten(0, image.shape[:2])
+        return torch.cat([features, *self._vectors(batch)], -1) if self.vectors else features
 
     def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
         target = self._pixels(batch)
         recon = self.decoder(feat.flatten(0, 1)).unflatten(0, feat.shape[:2])
-        return (recon - target).pow(2).flatten(2).sum(-1)
+        loss = (recon - target).pow(2).flatten(2).sum(-1)
+        if self.vectors:
+            loss = loss + (self.vector_decoder(feat) - torch.cat(self._vectors(batch), -1)).pow(2).sum(-1)
+        return loss
 
 
 class WorldModel(nn.Module):
     def __init__(self, group: Group, rho_action: Representation, observation: str, cfg: ModelConfig,
-                 rho_embed: Representation | None = None, image_shape: tuple[int, int, int] | None = None):
+                 rho_embed: Representation | None = None, image_shape: tuple[int, int, int] | None = None,
+                 vectors: dict[str, Representation] | None = None):
         super().__init__()
         if rho_action.group is not group:
             raise ValueError(f"the action representation is of {rho_action.group}, the model's group is {group}")
@@ -74,14 +101,19 @@ class WorldModel(nn.Module):
         self.rho_hidden = reg * fields(cfg.units, group)
         rho_deter, rho_stoch = reg * fields(cfg.deter, group), reg * fields(cfg.stoch, group)
         rho_feat = rho_deter + rho_stoch
+        vectors = dict(vectors or {})
+        for key, rho in vectors.items():
+            if rho.group is not group:
+                raise ValueError(f"the representation of observation {key!r} is of {rho.group}, the model's group is {group}")
         if observation == "embedding":
             if rho_embed is None or rho_embed.group is not group:
                 raise ValueError(f"embedding prediction needs rho_embed, a representation of {group}")
-            self.obs_model = EmbeddingPrediction(rho_feat, rho_embed, self.rho_hidden, cfg.mlp_layers)
+            self.obs_model = EmbeddingPrediction(rho_feat, rho_embed, vectors, self.rho_hidden, cfg.mlp_layers)
         elif observation == "image":
             if image_shape is None:
                 raise ValueError("image reconstruction needs image_shape (C, H, W)")
-            self.obs_model = ImageReconstruction(rho_feat, image_shape, cfg.cnn_depth)
+            self.obs_model = ImageReconstruction(rho_feat, image_shape, cfg.cnn_depth, vectors, self.rho_hidden,
+                                                 cfg.mlp_layers)
         else:
             raise ValueError(f"observation must be 'embedding' or 'image', got {observation!r}")
         self.rssm = RSSM(rho_action, self.obs_model.rho_embed, rho_deter, rho_stoch, self.rho_hidden, cfg.min_std)

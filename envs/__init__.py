@@ -34,6 +34,14 @@ def tasks() -> dict[str, str]:
     return out
 
 
+def default_action_repeat(task: str) -> int:
+    """Agent steps → env steps for ``task`` when the user does not choose (DMC 2, manipulation 1)."""
+    family = tasks().get(task)
+    if family is None:
+        raise UserError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(tasks()))}")
+    return importlib.import_module(family).ACTION_REPEAT
+
+
 def make(task: str, group: str | Group | None = None, **options):
     """Build ``task`` as a gymnasium.Env. ``group`` restricts its declared symmetry to a subgroup
     (``"C_1"`` gives the non-equivariant view); default: the task's own group."""
@@ -43,4 +51,4 @@ def make(task: str, group: str | Group | None = None, **options):
     return importlib.import_module(family).make(task, group, **options)  # a group name is parsed there
 
 
-__all__ = ["make", "tasks", "Symmetry", "UserError", "FAMILIES"]
+__all__ = ["make", "default_action_repeat", "tasks", "Symmetry", "UserError", "FAMILIES"]

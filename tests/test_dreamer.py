@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from dreamer import Agent, ModelConfig, make_agent
+from dreamer.observations import ObservationLayout
 from envs.dmc.domains import DOMAINS
 from envs.manipulation.tasks import SYMMETRY as MANIPULATION
 from envs.symmetry import Symmetry
@@ -20,13 +21,20 @@ SYMMETRIES = {
     "reacher D_2": _declared("reacher"),
     "manipulation C_4": MANIPULATION,
 }
+EMBED_FIELDS = 3
 SMALL = ModelConfig(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
 RTOL = 1e-5  # float32, whole model: several layers of rounding at width ≤ 64
 
 
+def _layout(name, size=16):
+    """size × size images, and the vectors the symmetry declares (the gripper pose for manipulation)."""
+    obs = SYMMETRIES[name].observation
+    return ObservationLayout((obs["image"].dim, size, size), None, {k: r.dim for k, r in obs.items() if k != "image"})
+
+
 def _agent(name, kind="equidreamer", cfg=SMALL):
     torch.manual_seed(0)
-    agent = Agent(kind, SYMMETRIES[name], cfg, embed_fields=3, image_shape=(3, 16, 16))
+    agent = Agent(kind, SYMMETRIES[name], cfg, embed_fields=EMBED_FIELDS, layout=_layout(name))
     with torch.no_grad():  # move every weight off its initial value (zero-initialised heads included)
         for p in agent.parameters():
             p.add_(0.3 * torch.randn_like(p))
@@ -43,9 +51,11 @@ def _close(a, b, what):
 
 
 def _batch(agent, B=3, T=7):
-    wm = agent.world_model
+    wm, layout = agent.world_model, agent.layout
     batch = {
-        "embed": torch.randn(B, T, wm.obs_model.rho_embed.dim),
+        "embed": torch.randn(B, T, agent.symmetry.group.order * EMBED_FIELDS),
+        **{k: torch.randn(B, T, n) for k, n in layout.vectors.items()},
+        "image": torch.randint(0, 256, (B, T, *layout.image_shape), dtype=torch.uint8),
         "action": torch.rand(B, T, wm.rssm.rho_action.dim) * 2 - 1,
         "reward": torch.randn(B, T),
         "cont": (torch.rand(B, T) > 0.1).float(),
@@ -59,7 +69,9 @@ def _batch(agent, B=3, T=7):
 def _transform_batch(agent, g, batch):
     wm = agent.world_model
     out = dict(batch)
-    out["embed"] = _act(wm.obs_model.rho_embed, g, batch["embed"])
+    out["embed"] = _act(agent.symmetry.group.regular * EMBED_FIELDS, g, batch["embed"])
+    for key in agent.layout.vectors:
+        out[key] = _act(agent.symmetry.observation[key], g, batch[key])
     out["action"] = _act(wm.rssm.rho_action, g, batch["action"])
     return out
 
@@ -77,12 +89,13 @@ def test_posterior_and_prior_rollouts_are_equivariant(name):
     T, B = batch["embed"].shape[1], batch["embed"].shape[0]
     noise = torch.randn(T, B, rssm.rho_stoch.dim)
     tm = lambda b: {k: v.transpose(0, 1) for k, v in b.items()}  # noqa: E731
+    embed = agent.world_model.obs_model.embed  # the image embedding and the vectors, in ρ_e
     with torch.no_grad():
         ref = tm(batch)
-        post, prior = rssm.observe(ref["embed"], ref["action"], ref["is_first"], noise=noise)
+        post, prior = rssm.observe(embed(ref), ref["action"], ref["is_first"], noise=noise)
         for g in agent.symmetry.group.elements:
             moved = tm(_transform_batch(agent, g, batch))
-            post_g, prior_g = rssm.observe(moved["embed"], moved["action"], moved["is_first"],
+            post_g, prior_g = rssm.observe(embed(moved), moved["action"], moved["is_first"],
                                            noise=_act(rssm.rho_stoch, g, noise))
             for a, b, what in [(post_g, post, "posterior"), (prior_g, prior, "prior")]:
                 expected = _transform_state(rssm, g, b)
@@ -150,7 +163,6 @@ def test_world_model_overfits_a_tiny_dataset(kind):
     agent = _agent("reacher D_2", kind, SMALL.replace(model_lr=3e-3))
     batch = _batch(agent, B=4, T=12)
     batch["reward"] = torch.sin(torch.arange(12.0))[None].expand(4, 12) + batch["action"][..., 0]
-    batch["image"] = torch.randint(0, 256, (4, 12, 3, 16, 16), dtype=torch.uint8)
     first = None
     for _ in range(150):
         metrics, _ = agent.train_world_model(batch)
@@ -159,21 +171,23 @@ def test_world_model_overfits_a_tiny_dataset(kind):
     assert last < 0.5 * first, f"{kind}: world-model loss went from {first:.3f} to {last:.3f}"
 
 
+@pytest.mark.parametrize("name", ["cup D_1", "manipulation C_4"])  # without and with vector observations
 @pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
-def test_one_full_update_gives_finite_gradients_everywhere(kind):
-    agent = Agent(kind, SYMMETRIES["cup D_1"], SMALL, embed_fields=3, image_shape=(3, 16, 16))
+def test_one_full_update_gives_finite_gradients_everywhere(kind, name):
+    torch.manual_seed(0)
+    agent = Agent(kind, SYMMETRIES[name], SMALL, embed_fields=EMBED_FIELDS, layout=_layout(name))
     batch = _batch(agent)
-    batch["image"] = torch.randint(0, 256, (3, 7, 3, 16, 16), dtype=torch.uint8)
     metrics = agent.train_step(batch)
     assert all(torch.isfinite(torch.as_tensor(v)).all() for v in metrics.values())
     modules = [agent.world_model, agent.actor_critic.actor, agent.actor_critic.critic]
     for module in modules:
-        for name, p in module.named_parameters():
-            assert p.grad is not None and torch.isfinite(p.grad).all(), f"{kind}: {name}"
+        for param_name, p in module.named_parameters():
+            assert p.grad is not None and torch.isfinite(p.grad).all(), f"{kind}, {name}: {param_name}"
 
 
 def test_parameter_counts_stay_close_across_groups():
-    counts = {name: Agent("equidreamer", sym).parameter_counts() for name, sym in SYMMETRIES.items()}
+    counts = {name: Agent("equidreamer", sym, layout=_layout(name, 64)).parameter_counts()
+              for name, sym in SYMMETRIES.items()}
     plain = Agent("dreamer_plus", SYMMETRIES["cartpole D_1"]).parameter_counts()
     for name, c in counts.items():
         for module in ("model", "actor", "critic"):

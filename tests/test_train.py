@@ -36,6 +36,67 @@ def test_smoke_run_end_to_end(tmp_path, agent, capsys):
     assert len(json.loads(capsys.readouterr().out.strip().splitlines()[-1])["returns"]) == 1
 
 
+@pytest.mark.parametrize("agent", ["equidreamer", "dreamerv3"])
+def test_manipulation_task_trains_on_depth_and_gripper_pose(tmp_path, agent, capsys):
+    """The height map is stored as uint8 (or its embedding), the gripper pose as a float32 vector;
+    the manipulation family's own action repeat (1) applies."""
+    assert _run(tmp_path, "task=block_pulling", f"agent={agent}", "steps=60", "prefill=24", "action_repeat=null",
+                "checkpoint_every=30", "log_every=20") == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["env_steps"] == result["agent_steps"] == 60 and result["updates"] > 0
+    with np.load(next((tmp_path / "run" / "replay").glob("*.npz"))) as f:
+        key = "image" if agent == "dreamerv3" else "embed"
+        assert set(f.files) == {key, "gripper", "action", "reward", "cont", "is_first"}
+        assert f["gripper"].dtype == np.float32 and f["gripper"].shape[1:] == (6,)
+        if agent == "dreamerv3":
+            assert f["image"].dtype == np.uint8 and f["image"].shape[1:] == (1, 64, 64) and f["image"].max() > 0
+
+
+def test_eval_videos_and_report(tmp_path, capsys):
+    import csv
+
+    from PIL import Image
+
+    from dreamer import report
+
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "eval_video=true", "eval_every=40") == 0
+    videos = sorted((tmp_path / "run" / "videos").glob("*.gif"))
+    assert [v.name for v in videos] == ["eval_0000040.gif", "eval_0000080.gif"]
+    def duration_ms(path):  # GIF merges identical consecutive frames, so count time, not frames
+        with Image.open(path) as gif:
+            assert gif.size == (256, 256)  # 64×64 observations enlarged 4×
+            total = 0
+            for i in range(gif.n_frames):
+                gif.seek(i)
+                total += gif.info["duration"]
+            return total
+
+    # a DMC episode is 1000 env steps = 250 agent steps at repeat 4 (25 frames/s), plus the last frame
+    assert duration_ms(videos[-1]) == 251 * 40
+    out = tmp_path / "eval.gif"
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "episodes=1", f"video={out}"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["video"] == str(out)
+    assert duration_ms(out) == 251 * 40
+
+    # the learning curve as committed files: CSVs from metrics.jsonl, a summary, a plot
+    assert report.main([f"logdir={tmp_path / 'run'}", f"out={tmp_path / 'curve'}"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    logged = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    with open(tmp_path / "curve" / "eval.csv") as f:
+        rows = list(csv.DictReader(f))
+    evals = [r for r in logged if "eval/return" in r]
+    assert [(int(r["env_steps"]), float(r["eval_return"])) for r in rows] == \
+        [(r["env_steps"], round(r["eval/return"], 3)) for r in evals]
+    assert summary["env_steps_reached"] == 80 and summary["train_ratio"] == 16
+    assert summary["eval_return"] == {str(r["env_steps"]): round(r["eval/return"], 1) for r in evals}
+    assert list(summary["training_s_per_10k_env_steps"]) == ["40-80"]
+    assert summary["training_s_per_10k_env_steps"]["40-80"] > 0
+    assert json.loads((tmp_path / "curve" / "summary.json").read_text())["task"] == "cartpole_swingup"
+    assert (tmp_path / "curve" / "curve.png").is_file() == (summary["plot"] == str(tmp_path / "curve" / "curve.png"))
+    assert report.main([f"logdir={tmp_path / 'nothing'}", "out=x"]) == 2
+    assert "not a run directory" in capsys.readouterr().err
+
+
 def test_training_never_reruns_the_encoder(tmp_path, monkeypatch):
     """The frozen encoder runs once per collected observation, never in an update."""
     from dreamer.encoder import FrozenEncoder
@@ -59,6 +120,9 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
     first = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
     assert first["counters"]["env_steps"] == 80
     capsys.readouterr()
+    metrics = tmp_path / "run" / "metrics.jsonl"
+    with metrics.open("a") as f:  # what a run killed after its checkpoint had logged for steps it loses
+        f.write(json.dumps({"env_steps": 120, "wall_s": 1.0, "train/return": -1.0}) + "\n")
     assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 0
     captured = capsys.readouterr()
     assert "resuming" in captured.err and "at 80 env steps" in captured.err
@@ -66,6 +130,12 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
     assert second["counters"]["env_steps"] == 160
     assert second["counters"]["updates"] > first["counters"]["updates"]
     assert second["replay_total"] > first["replay_total"]
+    rows = [json.loads(line) for line in metrics.read_text().splitlines()]
+    assert {"env_steps": 120, "wall_s": 1.0, "train/return": -1.0} not in rows  # the lost step is logged once, anew
+    assert [r["env_steps"] for r in rows] == sorted(r["env_steps"] for r in rows)
+    # training time adds up across sittings: the second one's rows start where the first one stopped
+    assert first["counters"]["wall_s"] < rows[-1]["wall_s"] <= second["counters"]["wall_s"]
+    assert min(r["wall_s"] for r in rows if r["env_steps"] > 80) >= first["counters"]["wall_s"]
 
 
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):

@@ -26,6 +26,7 @@ from .domains import DOMAINS, PAPER_TASKS, SPLIT, TASKS
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 OPTIONS = ("action_repeat", "image_size", "exact_symmetry", "render_mode")
+ACTION_REPEAT = 2  # control steps per agent step, as DreamerV3 and DrQ-v2 on these tasks
 
 
 def make(task: str, group: Group | str | None = None, **options):

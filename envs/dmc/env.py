@@ -24,6 +24,7 @@ import numpy as np
 from dm_control import suite
 
 from ..symmetry import Symmetry
+from . import ACTION_REPEAT
 from .domains import EPISODE_ENV_STEPS, SPLIT, domain, get_scene, set_scene
 from .render import PixelRenderer
 
@@ -31,7 +32,7 @@ from .render import PixelRenderer
 class DMCEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"]}
 
-    def __init__(self, task: str, group=None, action_repeat: int = 2, image_size: int = 64,
+    def __init__(self, task: str, group=None, action_repeat: int = ACTION_REPEAT, image_size: int = 64,
                  exact_symmetry: bool = False, render_mode: str | None = None):
         domain_name, task_name = SPLIT[task]
         self.task_name = task

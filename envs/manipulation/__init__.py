@@ -19,6 +19,7 @@ import gymnasium as gym
 
 TASKS = ("block_pulling", "block_pulling_pomdp", "drawer_opening")
 OPTIONS = ("image_size", "max_steps", "action_repeat")
+ACTION_REPEAT = 1  # each action is one gripper move (BulletArm)
 
 
 def make(task: str, group=None, **options):

@@ -16,7 +16,10 @@ C_4 symmetry of the tasks is a rotation about the world z axis, the camera's opt
 """
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -67,12 +70,27 @@ def quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ])
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence file descriptor 1 (C-level prints) for the duration of the block."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 class Scene:
     """One pybullet world: table, gripper, camera, and the objects a task adds."""
 
     def __init__(self, image_size: int = 64):
         self.image_size = image_size
-        self.sim = BulletClient(pybullet.DIRECT)
+        with _quiet_stdout():  # the C library prints "argv[0]=" on every connect
+            self.sim = BulletClient(pybullet.DIRECT)
         self.clear()
         self._view = self.sim.computeViewMatrix([0, 0, CAMERA_HEIGHT], [0, 0, 0], [0, 1, 0])
         # TinyRenderer samples each pixel at its corner below left, not its centre: moving the window by

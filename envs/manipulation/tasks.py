@@ -29,6 +29,7 @@ import pybullet
 from groups import C
 
 from ..symmetry import Symmetry
+from . import ACTION_REPEAT
 from .scene import FINGER_HEIGHT, HALF_VIEW, MAX_HEIGHT, MAX_OPENING, MOVE, TURN, Scene, rotate_state
 
 BLOCK = 0.02  # half the side of the blocks, m
@@ -98,7 +99,7 @@ class ManipulationEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, task: str, symmetry: Symmetry = SYMMETRY, image_size: int = 64, max_steps: int = 100,
-                 action_repeat: int = 1):
+                 action_repeat: int = ACTION_REPEAT):
         self.task_name, self.task = task, TASK_CLASSES[task]()
         self.symmetry = symmetry
         self.max_steps, self.action_repeat = max_steps, action_repeat

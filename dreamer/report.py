@@ -1,0 +1,132 @@
+"""``python -m dreamer.report logdir=runs/… out=results/…``: a run's learning curve as files to commit.
+
+Reads ``<logdir>/metrics.jsonl`` and writes, under ``out``:
+- ``eval.csv``: env_steps, wall_s (training time so far), eval_return (mean of the episodes), eval_return_std;
+- ``train.csv``: env_steps, wall_s, return of every training episode;
+- ``summary.json``: task, agent, train ratio, steps reached, the evaluation returns, training time
+  per 10k env steps between consecutive evaluations, the date and machine;
+- ``curve.png``: evaluation (and training-episode) return against env steps — needs matplotlib
+  (``pip install -e ".[plot]"``); without it the other files are still written and the command says so.
+"""
+from __future__ import annotations
+
+import csv
+import datetime
+import json
+import platform
+import sys
+from pathlib import Path
+
+from envs import UserError
+
+KEYS = ("logdir", "out")
+
+
+def machine(*extra: str) -> str:
+    """CPU model and Python version (and any ``extra``), for dating and placing a measurement."""
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return ", ".join([cpu, f"Python {platform.python_version()}", *extra])
+
+
+def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
+    path, config = logdir / "metrics.jsonl", logdir / "config.json"
+    if not path.is_file() or not config.is_file():
+        raise UserError(f"{logdir} is not a run directory (no metrics.jsonl and config.json); "
+                        "train first with python -m dreamer.train")
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return json.loads(config.read_text()), rows
+
+
+def summarise(config: dict, rows: list[dict]) -> dict:
+    evals = [r for r in rows if "eval/return" in r]
+    timed = [r for r in rows if "wall_s" in r]
+    last = max((r["env_steps"] for r in rows), default=0)
+    # training time between consecutive evaluations (evaluation included), scaled to 10k env steps
+    per_10k = {}
+    marks = [r for r in evals if "wall_s" in r]
+    for a, b in zip(marks, marks[1:]):
+        per_10k[f"{a['env_steps']}-{b['env_steps']}"] = round(
+            (b["wall_s"] - a["wall_s"]) / (b["env_steps"] - a["env_steps"]) * 10_000, 1)
+    return {
+        "task": config["task"], "agent": config["agent"], "seed": config["seed"],
+        "train_ratio": config["train_ratio"], "action_repeat": config["action_repeat"],
+        "env_steps_reached": last, "env_steps_planned": config["steps"],
+        "eval_return": {str(r["env_steps"]): round(r["eval/return"], 1) for r in evals},
+        "training_s_per_10k_env_steps": per_10k,
+        "training_time_s": round(timed[-1]["wall_s"], 1) if timed else None,
+        "date": datetime.date.today().isoformat(), "machine": machine(),
+    }
+
+
+def write(logdir: str | Path, out: str | Path) -> dict:
+    logdir, out = Path(logdir), Path(out)
+    config, rows = read_metrics(logdir)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, key, extra in [("eval", "eval/return", ("eval/return_std",)), ("train", "train/return", ())]:
+        with open(out / f"{name}.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["env_steps", "wall_s", key.replace("/", "_"), *(k.replace("/", "_") for k in extra)])
+            for r in rows:
+                if key in r:
+                    w.writerow([r["env_steps"], r.get("wall_s", ""), round(r[key], 3), *(round(r[k], 3) for k in extra)])
+    summary = summarise(config, rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    summary["plot"] = plot(summary, rows, out / "curve.png")
+    return summary
+
+
+def plot(summary: dict, rows: list[dict], path: Path) -> str:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return "not written: matplotlib is not installed (pip install -e \".[plot]\")"
+    train = [(r["env_steps"], r["train/return"]) for r in rows if "train/return" in r]
+    evals = [(r["env_steps"], r["eval/return"], r.get("eval/return_std", 0.0)) for r in rows if "eval/return" in r]
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
+    if train:
+        ax.scatter(*zip(*train), s=6, alpha=0.35, color="tab:gray", label="training episodes")
+    if evals:
+        x, y, s = zip(*evals)
+        ax.errorbar(x, y, yerr=s, marker="o", capsize=3, color="tab:blue", label="evaluation (mode, mean ± std)")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episode return")
+    ax.set_title(f"{summary['agent']} on {summary['task']}, train ratio {summary['train_ratio']:g}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return str(path)
+
+
+def main(argv: list[str]) -> int:
+    try:
+        options = {}
+        for arg in argv:
+            key, sep, value = arg.partition("=")
+            if not sep or key not in KEYS:
+                raise UserError(f"unknown argument {arg!r}; valid keys: {', '.join(KEYS)}")
+            options[key] = value
+        missing = [k for k in KEYS if k not in options]
+        if missing:
+            raise UserError(f"give {' and '.join(f'{k}=…' for k in missing)}")
+        summary = write(options["logdir"], options["out"])
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
