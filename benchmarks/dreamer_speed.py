@@ -47,6 +47,27 @@ def batch_for(agent: Agent, B: int = 16, T: int = 64) -> dict:
     }
 
 
+def update_flops(agent: Agent) -> float:
+    """Floating-point operations of one update (matrix products; torch's own counter)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    batch = batch_for(agent)
+    with FlopCounterMode(display=False) as counter:
+        _, post = agent.train_world_model(batch)
+        agent.train_actor_critic(post.detach())
+    return counter.get_total_flops()
+
+
+def gemm_rate(rounds: int = 10) -> float:
+    """FLOP/s of this machine's dense product at the update's typical shape (16384 × 724 × 724)."""
+    x, w = torch.randn(16384, 724), torch.randn(724, 724)
+    torch.nn.functional.linear(x, w)
+    t0 = time.perf_counter()
+    for _ in range(rounds):
+        torch.nn.functional.linear(x, w)
+    return 2 * 16384 * 724 * 724 * rounds / (time.perf_counter() - t0)
+
+
 def time_updates(agent: Agent, rounds: int) -> tuple[float, float]:
     batch = batch_for(agent)
     _, post = agent.train_world_model(batch)  # warm-up
@@ -72,6 +93,8 @@ def main() -> int:
         ("EquiDreamer, D_2 (reacher)", Agent("equidreamer", REACHER)),
     ]
     times = {name: time_updates(agent, args.rounds) for name, agent in contenders}
+    flops = {name: update_flops(agent) for name, agent in contenders}
+    rate = gemm_rate()
     d1_wm, d1_ac = times[contenders[0][0]]
     eq_wm, eq_ac = times[contenders[1][0]]
     lines = [
@@ -80,9 +103,15 @@ def main() -> int:
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/dreamer_speed.py --rounds {args.rounds}` "
         "(medians; batch 16 × 64, imagination 15 steps from 1024 states).",
         "",
-        "| model | world model | actor-critic | total |",
-        "|---|---|---|---|",
-        *[f"| {name} | {wm:.2f} s | {ac:.2f} s | {wm + ac:.2f} s |" for name, (wm, ac) in times.items()],
+        "| model | world model | actor-critic | total | GFLOP per update | floor at the GEMM rate |",
+        "|---|---|---|---|---|---|",
+        *[f"| {name} | {wm:.2f} s | {ac:.2f} s | {wm + ac:.2f} s | {flops[name] / 1e9:.0f} | "
+          f"{flops[name] / rate:.2f} s |" for name, (wm, ac) in times.items()],
+        "",
+        f"GFLOP: matrix products of one update as counted by torch.utils.flop_counter (layers between "
+        f"regular fields of D_1/D_2 count their block-diagonal products, equinn.isotypic). Floor: those "
+        f"FLOPs at this machine's dense-product rate, {rate / 1e9:.0f} GFLOP/s (16384 × 724 × 724 F.linear) — "
+        "no implementation of the same update runs faster than that here.",
         "",
         f"EquiDreamer D_1 / C_1 of equal width: {(d1_wm + d1_ac) / (eq_wm + eq_ac):.2f}× (target ≤ 1.3×); "
         f"EquiDreamer D_1 total {d1_wm + d1_ac:.2f} s (target ≤ 1.0 s).",

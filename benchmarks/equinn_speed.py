@@ -53,6 +53,23 @@ def bench_linear(rounds: int):
     return train, evaluation
 
 
+def bench_character_basis(rounds: int):
+    """Large-batch layers between regular fields of D_1 and D_2 (the actor-critic's shapes), whose
+    product runs block-diagonally in the character basis (equinn.isotypic), against nn.Linear."""
+    out = []
+    for G, fields in ((D(1), 362), (D(2), 256)):
+        rho = G.regular * fields
+        equi, plain = EquivariantLinear(rho, rho), torch.nn.Linear(rho.dim, rho.dim)
+        x = torch.randn(16384, rho.dim, requires_grad=True)
+
+        def step(layer):
+            def f():
+                layer(x).sum().backward()
+            return f
+        out.append((G, fields, rho.dim, *paired(step(equi), step(plain), rounds, warmup=1)))
+    return out
+
+
 def bench_gru(rounds: int):
     G = D(4)
     rho = G.regular * 32  # 256-dim input and hidden state
@@ -93,6 +110,7 @@ def main():
     (lin_e, lin_p), (ev_e, ev_p) = bench_linear(args.rounds)
     gru_e, gru_p = bench_gru(max(10, args.rounds // 3))
     warm, cold = bench_construction(args.rounds)
+    character = bench_character_basis(max(3, args.rounds // 12))
     rows = [
         ("EquivariantLinear D_4, 64 regular fields (512→512), batch 1024, forward+backward",
          f"{lin_e * 1e3:.2f} ms", f"{lin_p * 1e3:.2f} ms (nn.Linear)", lin_e / lin_p, "≤ 1.10×"),
@@ -112,6 +130,14 @@ def main():
         *[f"| {name} | {e} | {p} | {r:.3f}× | {t} |" for name, e, p, r, t in rows],
         f"| construction of that linear layer (basis cache warm / first in a fresh process) | "
         f"{warm * 1e3:.2f} ms / {cold * 1e3:.1f} ms | | | ≤ 5 ms |",
+        "",
+        "Layers between regular fields of sign-only groups at large batch (block-diagonal product, "
+        "`equinn.isotypic`), forward+backward, batch 16384:",
+        "",
+        "| layer | equivariant | nn.Linear of the same size | ratio |",
+        "|---|---|---|---|",
+        *[f"| EquivariantLinear {G}, {fields} regular fields ({dim}→{dim}) | {e * 1e3:.0f} ms | {p * 1e3:.0f} ms | "
+          f"{e / p:.2f}× |" for G, fields, dim, e, p in character],
         "",
         "All targets met." if all(ok) else "Targets missed: " + ", ".join(
             name for name, good in zip(["linear train", "linear eval", "GRU", "construction"], ok) if not good),

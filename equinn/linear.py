@@ -8,6 +8,7 @@ from torch import nn
 from groups import Representation
 
 from .expansion import BlockExpansion, Expandable
+from .isotypic import MIN_ROWS, SignFourier
 
 
 class EquivariantLinear(Expandable):
@@ -17,6 +18,10 @@ class EquivariantLinear(Expandable):
     Hom_G(trivial, ρ_out) — so the bias lives only on the output's trivial part (one scalar per
     regular field, none on a standard field). Initialised so that unit-variance inputs give
     unit-variance outputs (times ``gain``); the bias starts at zero.
+
+    Between regular fields of C_2, D_1 or D_2 and for batches of at least ``MIN_ROWS`` rows, the
+    product runs block-diagonally in the character basis (:mod:`equinn.isotypic`, |G|× fewer
+    multiply-adds); otherwise, and always for ``export()``, it is the dense ``F.linear``.
     """
 
     def __init__(self, rho_in: Representation, rho_out: Representation, bias: bool = True, gain: float = 1.0):
@@ -28,6 +33,7 @@ class EquivariantLinear(Expandable):
         n_bias = self.bias_expansion.n_coefficients if bias else 0
         self.bias_coefficients = nn.Parameter(torch.zeros(n_bias)) if n_bias else None
         self.gain = gain
+        self.sign_fourier = SignFourier(rho_in, rho_out) if SignFourier.applies(rho_in, rho_out) else None
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -47,7 +53,18 @@ class EquivariantLinear(Expandable):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check_features(x.shape[-1] if x.dim() else 0)
         weight, bias = self.expanded()
+        if self.sign_fourier is not None and x.numel() >= MIN_ROWS * x.shape[-1]:
+            return self.sign_fourier.apply(x, self._blocks(weight), bias)
         return F.linear(x, weight, bias)
+
+    def _blocks(self, weight: torch.Tensor) -> torch.Tensor:
+        """The character-basis blocks of ``weight``, computed once per expansion (so once per
+        sequence under ``expand_once``, and once while the eval cache holds)."""
+        cached = self.__dict__.get("_blocks_of")
+        if cached is None or cached[0] is not weight:
+            cached = (weight, self.sign_fourier.blocks(weight))
+            self.__dict__["_blocks_of"] = cached
+        return cached[1]
 
     def _check_features(self, n: int) -> None:
         if n != self.rho_in.dim:

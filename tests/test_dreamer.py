@@ -1,4 +1,6 @@
 """The equivariant world model and actor-critic (issue 5): whole-model equivariance, overfitting, gradients."""
+from unittest import mock
+
 import pytest
 import torch
 
@@ -7,6 +9,7 @@ from dreamer.observations import ObservationLayout
 from envs.dmc.domains import DOMAINS
 from envs.manipulation.tasks import SYMMETRY as MANIPULATION
 from envs.symmetry import Symmetry
+from equinn.isotypic import SignFourier
 
 # The symmetries the tasks declare (envs): cartpole/acrobot (D_1 sign), cup catch (D_1 standard),
 # reacher (D_2, torques negate under both mirrors), manipulation (C_4: p, (dx, dy), dz, dθ).
@@ -138,7 +141,7 @@ def test_heads_actor_and_critic(name):
 def test_total_loss_is_invariant(name):
     agent = _agent(name)
     wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
-    batch = _batch(agent)
+    batch = _batch(agent, B=8, T=64)  # 512 rows: the layers between regular fields take their large-batch path
     B, T = batch["reward"].shape
     H, N = agent.cfg.horizon, B * T
     noise = torch.randn(T, B, rssm.rho_stoch.dim)
@@ -150,7 +153,12 @@ def test_total_loss_is_invariant(name):
         actor_loss, critic_loss, _ = ac.loss(wm, post.flatten(), noise=imag_noise)
         return torch.stack([wm_loss, actor_loss, critic_loss]).detach()
 
-    ref = losses(batch, noise, ac_noise)
+    calls = []
+    original = SignFourier.apply
+    with mock.patch.object(SignFourier, "apply", lambda *a: calls.append(1) or original(*a)):
+        ref = losses(batch, noise, ac_noise)
+    G = agent.symmetry.group
+    assert bool(calls) == SignFourier.applies(G.regular, G.regular)  # D_1, D_2: the block-diagonal path ran
     for g in agent.symmetry.group.elements:
         moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
                        "action": _act(rssm.rho_action, g, ac_noise["action"])}

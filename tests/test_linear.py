@@ -149,3 +149,40 @@ def test_bad_construction_names_the_problem():
         layer(torch.randn(3, 6))
     with pytest.raises(ValueError, match="expects 8 input features"):
         EquivariantConv1x1(D(2).regular * 2, D(2).regular)(torch.randn(1, 6, 4, 4))
+
+
+@pytest.mark.parametrize("G", [C(2), D(1), D(2)])
+@pytest.mark.parametrize("mode", ["train", "eval"])
+def test_character_basis_product_matches_dense_and_is_equivariant(G, mode):
+    """Large batches between regular fields of sign-only groups take the block-diagonal path
+    (equinn.isotypic): same map as the dense product, gradients included, float64 to 1e-12."""
+    from equinn.isotypic import MIN_ROWS
+
+    torch.manual_seed(0)
+    layer = EquivariantLinear(G.regular * 6, G.regular * 5).double()
+    _randomise_bias(layer)
+    layer.train(mode == "train")
+    assert layer.sign_fourier is not None
+    x = torch.randn(MIN_ROWS, 6 * G.order, dtype=torch.float64, requires_grad=True)
+    with mock.patch("torch.nn.functional.linear", side_effect=AssertionError("dense path taken")):
+        fast = layer(x)
+    grads_fast = torch.autograd.grad((fast * fast.detach()).sum(), [x, *layer.parameters()])
+    weight, bias = layer._expand()
+    dense = torch.nn.functional.linear(x, weight, bias)
+    grads_dense = torch.autograd.grad((dense * dense.detach()).sum(), [x, *layer.parameters()])
+    assert (fast - dense).norm() <= 1e-12 * dense.norm()
+    for a, b in zip(grads_fast, grads_dense):
+        assert (a - b).norm() <= 1e-12 * b.norm()
+    with torch.no_grad():
+        for g in G.elements:
+            assert_close_equivariant(layer(act(layer.rho_in, g, x)), act(layer.rho_out, g, layer(x)), x, f"g={g}")
+    small = x[: MIN_ROWS // 2].detach()  # below the threshold: the dense product, identical to export()
+    assert torch.equal(layer(small), layer.export()(small))
+
+
+def test_character_basis_only_where_every_irrep_is_a_sign():
+    assert EquivariantLinear(D(2).regular * 2, D(2).regular * 3).sign_fourier is not None
+    for rho_in, rho_out in [(C(4).regular, C(4).regular), (D(3).regular, D(3).regular),
+                            (C(1).regular, C(1).regular), (D(1).regular, D(1).trivial),
+                            (D(1).regular + D(1).irrep(1, 0), D(1).regular)]:
+        assert EquivariantLinear(rho_in, rho_out).sign_fourier is None, (rho_in, rho_out)
