@@ -8,9 +8,11 @@ with ρ_r is therefore, in that basis, |G| independent blocks D_χ (F_out × F_i
     W x = Hᵀ D (H x),    D_χ = (H W Hᵀ)_χχ / |G|²  (the χ-diagonal block; the others are 0),
 
 with H applied per field. The product then costs 1/|G| of the dense one plus two ±1 transforms
-per field (memory-bound), which pays at the batch sizes of imagination and critic training
-(≥ ``MIN_ROWS`` rows; measured in ``benchmarks/equinn_speed.py``) and not for the batch of 16
-inside the world model's time loop, where the dense product stays. Both paths compute the same
+per field (memory-bound), which pays at the batch sizes of imagination and critic training and
+not for the batch of 16 inside the world model's time loop, where the dense product stays. The
+threshold ``MIN_ROWS`` is where the two broke even on the 2-core CPU of our measurements (D_1
+724→724, forward+backward: 1.0× at 256 rows, 1.05× at 512, 1.25× from 4096; D_2 1.6× at 512;
+``benchmarks/equinn_speed.py`` records the 16384-row figures). Both paths compute the same
 map; in floating point they differ by rounding (tests/test_linear.py compares them).
 """
 from __future__ import annotations
