@@ -22,8 +22,8 @@ import re
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Optional
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
