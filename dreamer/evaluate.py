@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs import UserError
+from envs import UserError, key_values
 
 from .encoder import EncoderWeightsError
 from .train import CHECKPOINT, Setup, evaluate_policy, load_checkpoint, resolve_device
@@ -36,12 +36,7 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
 
 def main(argv: list[str]) -> int:
     try:
-        options = {}
-        for arg in argv:
-            key, sep, value = arg.partition("=")
-            if not sep or key not in KEYS:
-                raise UserError(f"unknown argument {arg!r}; valid keys: {', '.join(KEYS)}")
-            options[key] = value
+        options: dict = key_values(argv, KEYS)
         if "logdir" not in options:
             raise UserError("give logdir=<run directory>")
         for key in ("episodes", "seed"):

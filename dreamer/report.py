@@ -17,7 +17,7 @@ import platform
 import sys
 from pathlib import Path
 
-from envs import UserError
+from envs import UserError, key_values
 
 KEYS = ("logdir", "out")
 
@@ -111,12 +111,7 @@ def plot(summary: dict, rows: list[dict], path: Path) -> str:
 
 def main(argv: list[str]) -> int:
     try:
-        options = {}
-        for arg in argv:
-            key, sep, value = arg.partition("=")
-            if not sep or key not in KEYS:
-                raise UserError(f"unknown argument {arg!r}; valid keys: {', '.join(KEYS)}")
-            options[key] = value
+        options = key_values(argv, KEYS)
         missing = [k for k in KEYS if k not in options]
         if missing:
             raise UserError(f"give {' and '.join(f'{k}=…' for k in missing)}")

@@ -25,6 +25,21 @@ class UserError(ValueError):
     """A mistake in what the user asked for (unknown task, bad option): command lines print it in one line."""
 
 
+def key_values(argv: list[str], keys: tuple[str, ...]) -> dict[str, str]:
+    """``key=value`` command-line arguments → a dict; anything else is a UserError naming ``keys``."""
+    given: dict[str, str] = {}
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if not sep:
+            raise UserError(f"arguments are key=value, got {arg!r}; keys: {', '.join(keys)}")
+        if key not in keys:
+            raise UserError(f"unknown key {key!r}; valid keys: {', '.join(keys)}")
+        if key in given:
+            raise UserError(f"{key} given twice")
+        given[key] = value
+    return given
+
+
 def tasks() -> dict[str, str]:
     """Every task name and the family module that provides it."""
     out = {}
@@ -51,4 +66,4 @@ def make(task: str, group: str | Group | None = None, **options):
     return importlib.import_module(family).make(task, group, **options)  # a group name is parsed there
 
 
-__all__ = ["make", "default_action_repeat", "tasks", "Symmetry", "UserError", "FAMILIES"]
+__all__ = ["make", "default_action_repeat", "key_values", "tasks", "Symmetry", "UserError", "FAMILIES"]

@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from . import UserError, tasks
+from . import UserError, key_values, tasks
 
 DEFAULTS = {"samples": 20, "seed": 0, "steps": 100}
 MINIMUM = {"samples": 1, "seed": 0, "steps": 1}
@@ -21,16 +21,7 @@ KEYS = ("task", *DEFAULTS)
 
 def parse(argv: list[str]) -> dict[str, object]:
     """``key=value`` arguments → {"task": str, "samples": int, "seed": int, "steps": int}."""
-    given: dict[str, str] = {}
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise UserError(f"arguments are key=value, got {arg!r}; keys: {', '.join(KEYS)}")
-        if key not in KEYS:
-            raise UserError(f"unknown key {key!r}; valid keys: {', '.join(KEYS)}")
-        if key in given:
-            raise UserError(f"{key} given twice")
-        given[key] = value
+    given = key_values(argv, KEYS)
     valid = tasks()
     if given.get("task") not in valid:
         problem = f"unknown task {given['task']!r}" if "task" in given else "missing task=NAME"
