@@ -10,6 +10,8 @@
 - Actor loss (eq. 2, DreamerV3): −E[w_t (log π(a_t|s_t) sg((R_t − v_slow(s_t)) / max(1, S)) + η H[π(s_t)])]
   with S the EMA of the 5–95 % range of returns and w_t the cumulative predicted discount.
   Gradients reach the actor through log π (REINFORCE), so the rollout itself needs no backward.
+  The dynamics see the sample clipped to [−1, 1], as the environment executes it (and the replay
+  stores it); clipping per coordinate commutes with the signed-permutation ρ_a.
 """
 from __future__ import annotations
 
@@ -97,7 +99,7 @@ class ActorCritic(nn.Module):
         Updates the return-scale EMA as a side effect.
         """
         c = self.cfg
-        means, stds = [], []
+        means, stds, samples = [], [], []
 
         def policy(feat):
             with torch.enable_grad():  # the actor keeps its graph (reused for log π), the dynamics do not
@@ -105,11 +107,14 @@ class ActorCritic(nn.Module):
             means.append(mean), stds.append(std)
             t = len(means) - 1
             eps = torch.randn_like(mean) if noise is None else noise["action"][t]
-            return (mean + std * eps).detach()
+            samples.append((mean + std * eps).detach())
+            # The dynamics get the action the environment would execute: the replay only holds actions
+            # in [−1, 1], so an unclipped sample would be an extrapolation the actor could exploit.
+            return samples[-1].clamp(-1, 1)
 
         with torch.no_grad(), expand_once(self.actor):
-            traj, actions = world_model.rssm.imagine(start.detach(), policy, c.horizon,
-                                                     None if noise is None else noise["latent"])
+            traj, _ = world_model.rssm.imagine(start.detach(), policy, c.horizon,
+                                               None if noise is None else noise["latent"])
         feat = traj.feat.detach()  # (H+1, N, F)
         with torch.no_grad():
             reward = world_model.reward(feat)
@@ -121,7 +126,7 @@ class ActorCritic(nn.Module):
                                                                                 device=returns.device))
             self.return_scale.lerp_((high - low).to(self.return_scale), 1 - c.return_decay)
             advantage = (returns - value[:-1]) / self.return_scale.clamp(min=1.0)
-        mean, std = torch.stack(means), torch.stack(stds)
+        mean, std, actions = torch.stack(means), torch.stack(stds), torch.stack(samples)
         logp = gaussian_log_prob(actions, mean, std)
         entropy = gaussian_entropy(std)
         actor_loss = -(weight * (logp * advantage + c.entropy * entropy)).mean()

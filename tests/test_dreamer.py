@@ -214,3 +214,19 @@ def test_make_agent_for_declared_tasks(kind):
     for task, group in [("cartpole_swingup", "D_1"), ("reacher_easy", "D_2"), ("block_pulling", "C_4")]:
         agent = make_agent(task, kind, SMALL)
         assert str(agent.symmetry.group) == (group if kind == "equidreamer" else "C_1")
+
+
+def test_imagined_dynamics_see_actions_clipped_like_the_environment():
+    """The replay only holds actions in [−1, 1]; imagination must not feed the dynamics more."""
+    agent = _agent("cartpole D_1")
+    wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
+    batch = _batch(agent)
+    _, _, post = wm.loss(batch)
+    N, H = post.flatten().h.shape[0], agent.cfg.horizon
+    seen = []
+    original = rssm.img_step
+    with mock.patch.object(rssm, "img_step", lambda s, a, eps: seen.append(a) or original(s, a, eps)):
+        ac.loss(wm, post.flatten(), noise={"latent": torch.randn(H, N, rssm.rho_stoch.dim),
+                                           "action": 10 * torch.randn(H, N, rssm.rho_action.dim)})
+    actions = torch.stack(seen)
+    assert actions.abs().max() == 1.0 and (actions.abs() == 1.0).float().mean() > 0.5
