@@ -226,10 +226,18 @@ def _comparable(cfg: TrainConfig) -> dict:
     return {k: d[k] for k in ("task", "agent", "action_repeat", "model", "encoder", "batch", "length", "capacity")}
 
 
+def config_from_dict(d: dict) -> TrainConfig:
+    """The inverse of ``dataclasses.asdict`` for a TrainConfig (how checkpoints store it)."""
+    return TrainConfig(**{**d, "model": ModelConfig(**d["model"]), "encoder": EncoderConfig(**d["encoder"])})
+
+
 def load_checkpoint(path: Path, cfg: TrainConfig | None = None) -> dict:
+    """A checkpoint holds tensors and plain data only (loadable with ``weights_only``, by any entry
+    point: a pickled class would name the module that saved it, ``__main__`` for the CLI)."""
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        ckpt["config"], ckpt["counters"], ckpt["agent"]  # noqa: B018 - a truncated file fails here
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        ckpt["config"] = config_from_dict(ckpt["config"])
+        ckpt["counters"], ckpt["agent"]  # noqa: B018 - a truncated file fails here
     except Exception as e:  # noqa: BLE001 - any unreadable checkpoint is the same user-facing error
         raise UserError(f"checkpoint {path} is corrupt or unreadable ({type(e).__name__}); "
                         "delete it or choose another logdir") from None
@@ -277,7 +285,7 @@ def train(cfg: TrainConfig) -> dict:
     def save() -> None:
         counters["wall_s"] = logger.wall_s()
         replay.checkpoint()
-        state = {"config": cfg, "counters": dict(counters), "agent": agent.state_dict(),
+        state = {"config": dataclasses.asdict(cfg), "counters": dict(counters), "agent": agent.state_dict(),
                  "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
                  "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}, "replay_total": replay.total}
         tmp = ckpt_path.with_suffix(".tmp")

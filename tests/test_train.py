@@ -110,14 +110,14 @@ def test_training_never_reruns_the_encoder(tmp_path, monkeypatch):
 
     monkeypatch.setattr(FrozenEncoder, "forward", counting)
     assert _run(tmp_path, "task=cartpole_swingup", "eval_episodes=0") == 0
-    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert ckpt["counters"]["updates"] > 0
     assert calls["frames"] == ckpt["replay_total"]  # one encoder call per stored step, none for updates
 
 
 def test_resume_continues_counters_and_replay(tmp_path, capsys):
     assert _run(tmp_path, "task=cartpole_swingup", "steps=80") == 0
-    first = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    first = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert first["counters"]["env_steps"] == 80
     capsys.readouterr()
     metrics = tmp_path / "run" / "metrics.jsonl"
@@ -126,7 +126,7 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
     assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 0
     captured = capsys.readouterr()
     assert "resuming" in captured.err and "at 80 env steps" in captured.err
-    second = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    second = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert second["counters"]["env_steps"] == 160
     assert second["counters"]["updates"] > first["counters"]["updates"]
     assert second["replay_total"] > first["replay_total"]
