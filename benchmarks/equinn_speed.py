@@ -54,19 +54,36 @@ def bench_linear(rounds: int):
 
 
 def bench_character_basis(rounds: int):
-    """Large-batch layers between regular fields of D_1 and D_2 (the actor-critic's shapes), whose
-    product runs block-diagonally in the character basis (equinn.isotypic), against nn.Linear."""
+    """Large-batch layers out of regular fields of D_1 and D_2 at the update's shapes (default sizes:
+    hidden 362 / 256 fields, deter 181 / 128), whose product runs block-diagonally in the character
+    basis (equinn.isotypic), against nn.Linear of the same size; forward+backward."""
+    shapes = [
+        ("hidden → hidden (actor, critic, heads)", D(1).regular * 362, D(1).regular * 362, 16384),
+        ("hidden → hidden (actor, critic, heads)", D(2).regular * 256, D(2).regular * 256, 16384),
+        ("hidden → 255 value bins (critic, reward head)", D(1).regular * 362, D(1).trivial * 255, 16384),
+        ("hidden → 255 value bins (critic, reward head)", D(2).regular * 256, D(2).trivial * 255, 16384),
+        ("GRU input gates, per imagination step", D(1).regular * 362, D(1).regular * 543, 1024),
+        ("GRU hidden gates, per imagination step", D(1).regular * 181, D(1).regular * 543, 1024),
+    ]
     out = []
-    for G, fields in ((D(1), 362), (D(2), 256)):
-        rho = G.regular * fields
-        equi, plain = EquivariantLinear(rho, rho), torch.nn.Linear(rho.dim, rho.dim)
-        x = torch.randn(16384, rho.dim, requires_grad=True)
+    for name, rho_in, rho_out, rows in shapes:
+        equi, plain = EquivariantLinear(rho_in, rho_out), torch.nn.Linear(rho_in.dim, rho_out.dim)
+        assert equi.sign_fourier is not None, name
+        x = torch.randn(rows, rho_in.dim, requires_grad=True)
 
         def step(layer):
             def f():
                 layer(x).sum().backward()
             return f
-        out.append((G, fields, rho.dim, *paired(step(equi), step(plain), rounds, warmup=1)))
+        repeats = max(1, 16384 // rows)  # time the small batches over as many rows as the large
+
+        def repeated(f):
+            def g():
+                for _ in range(repeats):
+                    f()
+            return g
+        label = f"{name}: {rho_in.group}, {rho_in.dim}→{rho_out.dim}, batch {rows}" + (f" × {repeats}" if repeats > 1 else "")
+        out.append((label, *paired(repeated(step(equi)), repeated(step(plain)), rounds, warmup=1)))
     return out
 
 
@@ -131,13 +148,12 @@ def main():
         f"| construction of that linear layer (basis cache warm / first in a fresh process) | "
         f"{warm * 1e3:.2f} ms / {cold * 1e3:.1f} ms | | | ≤ 5 ms |",
         "",
-        "Layers between regular fields of sign-only groups at large batch (block-diagonal product, "
-        "`equinn.isotypic`), forward+backward, batch 16384:",
+        "Layers out of regular fields of sign-only groups at large batch (block-diagonal product, "
+        "`equinn.isotypic`), forward+backward, at the shapes of one update:",
         "",
         "| layer | equivariant | nn.Linear of the same size | ratio |",
         "|---|---|---|---|",
-        *[f"| EquivariantLinear {G}, {fields} regular fields ({dim}→{dim}) | {e * 1e3:.0f} ms | {p * 1e3:.0f} ms | "
-          f"{e / p:.2f}× |" for G, fields, dim, e, p in character],
+        *[f"| {label} | {e * 1e3:.0f} ms | {p * 1e3:.0f} ms | {e / p:.2f}× |" for label, e, p in character],
         "",
         "All targets met." if all(ok) else "Targets missed: " + ", ".join(
             name for name, good in zip(["linear train", "linear eval", "GRU", "construction"], ok) if not good),

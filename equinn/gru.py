@@ -38,9 +38,16 @@ class EquivariantGRUCell(nn.Module):
         self.hidden_gates = EquivariantLinear(rho_hidden, gates, bias=bias)
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
-        w_ih, b_ih = self.input_gates.expanded()
-        w_hh, b_hh = self.hidden_gates.expanded()
-        return torch.gru_cell(x, h, w_ih, w_hh, b_ih, b_hh)
+        # The gates go through the layers' own forward, so that large batches of regular fields
+        # take the character-basis product. The gating is ATen's gru_cell op for op — in place on
+        # unsafe chunks, which keep separate version counters — so the dense path gives the
+        # floats of nn.GRUCell.
+        i_r, i_z, i_n = self.input_gates(x).unsafe_chunk(3, -1)
+        h_r, h_z, h_n = self.hidden_gates(h).unsafe_chunk(3, -1)
+        r = h_r.add_(i_r).sigmoid_()
+        z = h_z.add_(i_z).sigmoid_()
+        n = i_n.add(h_n.mul_(r)).tanh_()
+        return (h - n).mul_(z).add_(n)
 
     @torch.no_grad()
     def export(self) -> nn.GRUCell:

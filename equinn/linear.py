@@ -19,7 +19,8 @@ class EquivariantLinear(Expandable):
     regular field, none on a standard field). Initialised so that unit-variance inputs give
     unit-variance outputs (times ``gain``); the bias starts at zero.
 
-    Between regular fields of C_2, D_1 or D_2 and for batches of at least ``MIN_ROWS`` rows, the
+    From regular fields to regular fields and one-dimensional irreps of C_2, D_1 or D_2, for
+    batches of at least ``MIN_ROWS`` rows and layers wide enough to pay for the transforms, the
     product runs block-diagonally in the character basis (:mod:`equinn.isotypic`, |G|× fewer
     multiply-adds); otherwise, and always for ``export()``, it is the dense ``F.linear``.
     """
@@ -33,7 +34,8 @@ class EquivariantLinear(Expandable):
         n_bias = self.bias_expansion.n_coefficients if bias else 0
         self.bias_coefficients = nn.Parameter(torch.zeros(n_bias)) if n_bias else None
         self.gain = gain
-        self.sign_fourier = SignFourier(rho_in, rho_out) if SignFourier.applies(rho_in, rho_out) else None
+        fast = SignFourier.applies(rho_in, rho_out) and SignFourier.pays(rho_in, rho_out)
+        self.sign_fourier = SignFourier(rho_in, rho_out) if fast else None
         self.reset_parameters()
 
     def reset_parameters(self) -> None:

@@ -139,7 +139,10 @@ def test_heads_actor_and_critic(name):
 
 @pytest.mark.parametrize("name", SYMMETRIES)
 def test_total_loss_is_invariant(name):
-    agent = _agent(name)
+    # every layer out of regular fields of D_1/D_2 takes the character-basis product at this
+    # batch, as at the default sizes (at SMALL's widths it would not pay on its own)
+    with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):
+        agent = _agent(name)
     wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
     batch = _batch(agent, B=8, T=64)  # 512 rows: the layers between regular fields take their large-batch path
     B, T = batch["reward"].shape

@@ -84,6 +84,39 @@ def test_gru_export_and_gradients():
         assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
 
 
+@pytest.mark.parametrize("G", [D(1), D(2)])
+def test_gru_large_batches_take_the_character_basis_and_match_dense(G):
+    """Imagination's batches (≥ MIN_ROWS rows) run the gates block-diagonally: the same cell as
+    nn.GRUCell (float64 to 1e-12, gradients included) and still equivariant."""
+    from unittest import mock
+
+    from equinn.isotypic import MIN_ROWS, SignFourier
+
+    torch.manual_seed(0)
+    with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):  # small, exact
+        cell = EquivariantGRUCell(G.regular * 64, G.regular * 32).double()
+    assert cell.input_gates.sign_fourier is not None and cell.hidden_gates.sign_fourier is not None
+    x = torch.randn(MIN_ROWS, 64 * G.order, dtype=torch.float64, requires_grad=True)
+    h = torch.randn(MIN_ROWS, 32 * G.order, dtype=torch.float64, requires_grad=True)
+    calls = []
+    original = SignFourier.apply
+    with mock.patch.object(SignFourier, "apply", lambda *a: calls.append(1) or original(*a)):
+        fast = cell(x, h)
+    assert len(calls) == 2
+    (w_ih, b_ih), (w_hh, b_hh) = cell.input_gates._expand(), cell.hidden_gates._expand()
+    dense = torch.gru_cell(x, h, w_ih, w_hh, b_ih, b_hh)  # what nn.GRUCell computes, in the graph
+    params = list(cell.parameters())
+    grads_fast = torch.autograd.grad((fast * fast.detach()).sum(), [x, h, *params])
+    grads_dense = torch.autograd.grad((dense * dense.detach()).sum(), [x, h, *params])
+    assert (fast - dense).norm() <= 1e-12 * dense.norm()
+    for a, b in zip(grads_fast, grads_dense):
+        assert (a - b).norm() <= 1e-12 * b.norm()
+    with torch.no_grad():
+        for g in G.elements:
+            lhs = cell(act(cell.rho_input, g, x), act(cell.rho_hidden, g, h))
+            assert_close_equivariant(lhs, act(cell.rho_hidden, g, cell(x, h)), torch.cat([x, h], -1), f"g={g}")
+
+
 def test_gru_refuses_hidden_fields_without_pointwise_gates():
     with pytest.raises(ValueError, match="permutation fields.*standard"):
         EquivariantGRUCell(D(4).regular, D(4).regular + D(4).standard)

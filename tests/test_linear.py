@@ -151,19 +151,32 @@ def test_bad_construction_names_the_problem():
         EquivariantConv1x1(D(2).regular * 2, D(2).regular)(torch.randn(1, 6, 4, 4))
 
 
+def _sign_outputs(G):
+    """Outputs the character-basis product serves: regular fields, trivials (a value head) and a
+    mix of regular fields with every one-dimensional irrep, interleaved."""
+    mixed = G.regular * 8
+    for irrep in G.irreps:
+        mixed = mixed + irrep * 5 + G.regular * 4
+    return {"regular": G.regular * 48, "trivial": G.trivial * 48, "mixed": mixed}
+
+
 @pytest.mark.parametrize("G", [C(2), D(1), D(2)])
 @pytest.mark.parametrize("mode", ["train", "eval"])
-def test_character_basis_product_matches_dense_and_is_equivariant(G, mode):
-    """Large batches between regular fields of sign-only groups take the block-diagonal path
+@pytest.mark.parametrize("out", ["regular", "trivial", "mixed"])
+def test_character_basis_product_matches_dense_and_is_equivariant(G, mode, out):
+    """Large batches out of regular fields of sign-only groups take the block-diagonal path
     (equinn.isotypic): same map as the dense product, gradients included, float64 to 1e-12."""
     from equinn.isotypic import MIN_ROWS
 
+    from equinn.isotypic import SignFourier
+
     torch.manual_seed(0)
-    layer = EquivariantLinear(G.regular * 6, G.regular * 5).double()
+    with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):  # small, exact
+        layer = EquivariantLinear(G.regular * 64, _sign_outputs(G)[out]).double()
     _randomise_bias(layer)
     layer.train(mode == "train")
     assert layer.sign_fourier is not None
-    x = torch.randn(MIN_ROWS, 6 * G.order, dtype=torch.float64, requires_grad=True)
+    x = torch.randn(MIN_ROWS, 64 * G.order, dtype=torch.float64, requires_grad=True)
     with mock.patch("torch.nn.functional.linear", side_effect=AssertionError("dense path taken")):
         fast = layer(x)
     grads_fast = torch.autograd.grad((fast * fast.detach()).sum(), [x, *layer.parameters()])
@@ -180,9 +193,22 @@ def test_character_basis_product_matches_dense_and_is_equivariant(G, mode):
     assert torch.equal(layer(small), layer.export()(small))
 
 
-def test_character_basis_only_where_every_irrep_is_a_sign():
-    assert EquivariantLinear(D(2).regular * 2, D(2).regular * 3).sign_fourier is not None
-    for rho_in, rho_out in [(C(4).regular, C(4).regular), (D(3).regular, D(3).regular),
-                            (C(1).regular, C(1).regular), (D(1).regular, D(1).trivial),
-                            (D(1).regular + D(1).irrep(1, 0), D(1).regular)]:
+def test_character_basis_only_where_every_irrep_is_a_sign_and_it_pays():
+    from equinn.isotypic import SignFourier
+
+    # the update's wide layers at the default sizes (hidden 362 / 256 fields, deter 181)
+    for rho_in, rho_out in [(D(1).regular * 362, D(1).regular * 362), (D(2).regular * 256, D(2).regular * 256),
+                            (D(1).regular * 362, D(1).trivial * 255), (D(1).regular * 181, D(1).regular * 543)]:
+        assert EquivariantLinear(rho_in, rho_out).sign_fourier is not None, (rho_in, rho_out)
+    for rho_in, rho_out in [(C(4).regular * 64, C(4).regular * 64), (D(3).regular * 64, D(3).regular * 64),
+                            (C(1).regular * 64, C(1).regular * 64),
+                            (D(1).regular * 64 + D(1).irrep(1, 0), D(1).regular * 64),  # an irrep input
+                            (D(2).regular * 64, D(2).regular * 64 + D(2).standard)]:
+        assert not SignFourier.applies(rho_in, rho_out), (rho_in, rho_out)
+        assert EquivariantLinear(rho_in, rho_out).sign_fourier is None, (rho_in, rho_out)
+    # structurally possible, but the transforms would cost more than the product saves
+    for rho_in, rho_out in [(D(1).regular * 362, D(1).irrep(1, 0) + D(1).trivial),  # the actor's output
+                            (D(1).regular * 362, D(1).trivial), (D(1).regular * 362, D(1).regular * 46),
+                            (D(2).regular * 16, D(2).regular * 16)]:
+        assert SignFourier.applies(rho_in, rho_out) and not SignFourier.pays(rho_in, rho_out)
         assert EquivariantLinear(rho_in, rho_out).sign_fourier is None, (rho_in, rho_out)
