@@ -117,10 +117,10 @@ class SignFourier:
 
     def apply(self, x: torch.Tensor, blocks: list[torch.Tensor | None], bias: torch.Tensor | None) -> torch.Tensor:
         _, _, _, layout = self._constants(x)
-        fields = x.reshape(-1, self.f_in, self.n)
+        fields = x.reshape(-1, self.f_in, self.n).unbind(-1)  # (unbind's backward is one stack, no zero fill)
         wanted = [chi for chi, b in enumerate(blocks) if b is not None]
         # u_χ = Σ_g χ(g) x_g per field, only for the characters some output reads
-        u = _walsh([fields[..., g] for g in self.walsh], [self.position[chi] for chi in wanted])
+        u = _walsh([fields[g] for g in self.walsh], [self.position[chi] for chi in wanted])
         v = {chi: u_chi @ blocks[chi] for chi, u_chi in zip(wanted, u)}  # (N, F_out + irreps of χ)
         parts = []
         if self.f_out:  # y_g = Σ_χ χ(g) v_χ per field: the same butterfly
