@@ -108,8 +108,9 @@ def main() -> int:
         *[f"| {name} | {wm:.2f} s | {ac:.2f} s | {wm + ac:.2f} s | {flops[name] / 1e9:.0f} | "
           f"{flops[name] / rate:.2f} s |" for name, (wm, ac) in times.items()],
         "",
-        f"GFLOP: matrix products of one update as counted by torch.utils.flop_counter (layers between "
-        f"regular fields of D_1/D_2 count their block-diagonal products, equinn.isotypic). Floor: those "
+        f"GFLOP: matrix products of one update as counted by torch.utils.flop_counter (layers out of "
+        f"regular fields of D_1/D_2 that take the character basis count their block-diagonal products, "
+        f"equinn.isotypic). Floor: those "
         f"FLOPs at this machine's dense-product rate, {rate / 1e9:.0f} GFLOP/s (16384 × 724 × 724 F.linear) — "
         "no implementation of the same update runs faster than that here.",
         "",
