@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dreamer.report import machine  # noqa: F401 - shared with the training report
+from dreamer.provenance import machine  # noqa: F401 - shared with the training report
 
 
 def write_report(text: str, path: Path) -> None:

@@ -4,7 +4,8 @@ Reads ``<logdir>/metrics.jsonl`` and writes, under ``out``:
 - ``eval.csv``: env_steps, wall_s (training time so far), eval_return (mean of the episodes), eval_return_std;
 - ``train.csv``: env_steps, wall_s, return of every training episode;
 - ``summary.json``: task, agent, train ratio, steps reached, the evaluation returns, training time
-  per 10k env steps between consecutive evaluations, the date and machine;
+  per 10k env steps between consecutive evaluations, the date and machine, and the run's sittings
+  (each start or resume: time, env steps, code commit, machine — from ``sittings.jsonl``);
 - ``curve.png``: evaluation (and training-episode) return against env steps — needs matplotlib
   (``pip install -e ".[plot]"``); without it the other files are still written and the command says so.
 """
@@ -13,26 +14,14 @@ from __future__ import annotations
 import csv
 import datetime
 import json
-import platform
 import sys
 from pathlib import Path
 
 from envs import UserError, key_values
 
+from .provenance import machine
+
 KEYS = ("logdir", "out")
-
-
-def machine(*extra: str) -> str:
-    """CPU model and Python version (and any ``extra``), for dating and placing a measurement."""
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return ", ".join([cpu, f"Python {platform.python_version()}", *extra])
 
 
 def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
@@ -42,6 +31,12 @@ def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
                         "train first with python -m dreamer.train")
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     return json.loads(config.read_text()), rows
+
+
+def read_sittings(logdir: Path) -> list[dict]:
+    """The starts and resumes of a run (``sittings.jsonl``: time, env steps, code commit, machine)."""
+    path = logdir / "sittings.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
 def summarise(config: dict, rows: list[dict]) -> dict:
@@ -76,7 +71,7 @@ def write(logdir: str | Path, out: str | Path) -> dict:
             for r in rows:
                 if key in r:
                     w.writerow([r["env_steps"], r.get("wall_s", ""), round(r[key], 3), *(round(r[k], 3) for k in extra)])
-    summary = summarise(config, rows)
+    summary = {**summarise(config, rows), "sittings": read_sittings(logdir)}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     summary["plot"] = plot(summary, rows, out / "curve.png")
     return summary

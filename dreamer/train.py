@@ -16,6 +16,7 @@ from its last checkpoint (model, optimisers, replay, counters, random states).
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import json
 import os
 import re
@@ -34,6 +35,7 @@ from envs import UserError
 from .agent import make_agent
 from .config import AGENTS, ModelConfig
 from .encoder import EncoderConfig, EncoderWeightsError, build_encoder
+from .provenance import code_version, machine
 from .replay import Replay
 from .video import write_gif
 
@@ -277,6 +279,10 @@ def train(cfg: TrainConfig) -> dict:
         replay.restore(total=ckpt["replay_total"])
         print(f"resuming {logdir} at {counters['env_steps']} env steps", file=sys.stderr)
     (logdir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1))
+    with open(logdir / "sittings.jsonl", "a") as f:  # one line per start or resume: what ran, where
+        f.write(json.dumps({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                            "env_steps": counters["env_steps"], "code": code_version(), "torch": torch.__version__,
+                            "device": str(device), "threads": cfg.threads, "machine": machine()}) + "\n")
     logger = Logger(logdir, counters.get("wall_s", 0.0), None if ckpt is None else counters["env_steps"])
     env, eval_env = setup.make_env(), setup.make_env()
     actor = Policy(setup)

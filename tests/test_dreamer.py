@@ -144,7 +144,7 @@ def test_total_loss_is_invariant(name):
     with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):
         agent = _agent(name)
     wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
-    batch = _batch(agent, B=8, T=64)  # 512 rows: the layers between regular fields take their large-batch path
+    batch = _batch(agent, B=8, T=64)  # 512 rows: the layers out of regular fields take their large-batch path
     B, T = batch["reward"].shape
     H, N = agent.cfg.horizon, B * T
     noise = torch.randn(T, B, rssm.rho_stoch.dim)

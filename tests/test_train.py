@@ -1,11 +1,13 @@
 """``python -m dreamer.train`` end to end (issue 7): smoke runs, resume, bad input, evaluation."""
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from dreamer import evaluate, train
+from dreamer import evaluate, provenance, train
 
 TINY = ("steps=160 prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 eval_every=100000 eval_episodes=1 "
         "checkpoint_every=80 log_every=40 threads=1 progress=false model.units=16 model.deter=8 model.stoch=4 "
@@ -92,6 +94,7 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert list(summary["training_s_per_10k_env_steps"]) == ["40-80"]
     assert summary["training_s_per_10k_env_steps"]["40-80"] > 0
     assert json.loads((tmp_path / "curve" / "summary.json").read_text())["task"] == "cartpole_swingup"
+    assert [s["env_steps"] for s in summary["sittings"]] == [0]
     assert (tmp_path / "curve" / "curve.png").is_file() == (summary["plot"] == str(tmp_path / "curve" / "curve.png"))
     assert report.main([f"logdir={tmp_path / 'nothing'}", "out=x"]) == 2
     assert "not a run directory" in capsys.readouterr().err
@@ -136,6 +139,28 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
     # training time adds up across sittings: the second one's rows start where the first one stopped
     assert first["counters"]["wall_s"] < rows[-1]["wall_s"] <= second["counters"]["wall_s"]
     assert min(r["wall_s"] for r in rows if r["env_steps"] > 80) >= first["counters"]["wall_s"]
+    # each sitting says when it started, from which step, with which code and where
+    sittings = [json.loads(line) for line in (tmp_path / "run" / "sittings.jsonl").read_text().splitlines()]
+    assert [s["env_steps"] for s in sittings] == [0, 80]
+    for s in sittings:
+        assert s["code"] == provenance.code_version() and s["torch"] == torch.__version__ and s["machine"]
+        assert s["started"].endswith("+00:00") and s["device"] == "cpu"
+
+
+def test_code_version_names_this_checkout():
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "-C", str(Path(provenance.__file__).parent), "rev-parse", "--short=12", "HEAD"],
+                              capture_output=True, text=True, timeout=10)
+    except OSError:  # no git on this machine: nothing to name
+        assert provenance.code_version() is None
+        return
+    version = provenance.code_version()
+    if head.returncode != 0:  # not a checkout (an installed copy)
+        assert version is None
+    else:
+        assert re.fullmatch(r"[0-9a-f]{12}(\+modified)?", version) and version.startswith(head.stdout.strip())
 
 
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
