@@ -25,10 +25,9 @@ from groups import Representation
 
 MIN_ROWS = 512
 # The transforms are elementwise sums and differences, memory-bound: on the 2-core CPU of our
-# measurements one coordinate transformed costs about what 64 multiply-adds of a GEMM do. Forced
-# block products at 16384 rows, forward+backward against the dense one: D_1 724→92 1.2×, 128→128
-# 1.0× (so they stay dense); the layers that take it are in benchmarks/equinn_speed.py (724→724
-# 0.71×, 724→255 value bins 0.83×).
+# measurements one coordinate transformed costs about what 64 multiply-adds of a GEMM do, the value
+# at which the narrow layers (latent statistics, actor mean) stay dense and the wide ones do not;
+# benchmarks/equinn_speed.py records the layers that take the block form.
 TRANSFORM_COST = 64
 
 
@@ -57,6 +56,7 @@ class SignFourier:
                 self.walsh += [columns.index(tuple(self.table[:, o] * self.table[:, g])) for o in self.walsh]
         assert sorted(self.walsh) == list(range(n))
         self.position = [sum(1 << j for j, b in enumerate(generators) if self.table[chi, b] < 0) for chi in range(n)]
+        self.element_position = [self.walsh.index(g) for g in range(n)]
         # the output's coordinates: the regular fields', then each character's irreps
         fields, irreps = [], [[] for _ in range(n)]
         for c, o in zip(rho_out.components, rho_out.offsets):
@@ -127,8 +127,7 @@ class SignFourier:
             by_position = [None] * self.n
             for chi, p in enumerate(self.position):
                 by_position[p] = v[chi][:, : self.f_out]
-            y = _walsh(by_position, range(self.n))
-            by_element = [y[self.walsh.index(g)] for g in range(self.n)]
+            by_element = _walsh(by_position, self.element_position)
             parts.append(torch.stack(by_element, -1).flatten(1))
         parts += [v[chi][:, self.f_out:] for chi, rows in enumerate(self.irrep_rows) if len(rows)]
         y = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
