@@ -34,6 +34,16 @@ def representations(draw, group, permutation_only: bool = False, max_components:
     return direct_sum(*(p * k for p, k in zip(parts, copies)))
 
 
+MODES = st.sampled_from(["train", "eval", "export"])
+
+
+def in_mode(module, mode: str):
+    """The module as a user runs it: training (weights expanded per call), eval (cached), or exported
+    to plain torch layers."""
+    module.train(mode == "train")
+    return module.export() if mode == "export" else module
+
+
 def elements(group):
     return st.sampled_from(group.elements)
 

@@ -7,7 +7,7 @@ from torch import nn
 
 from equinn import EquivariantGRUCell, FrameAveraging, expand_once
 from groups import C, D, transform_image
-from strategies import act, assert_close_equivariant, dtypes, elements, groups_, image_groups, representations
+from strategies import MODES, act, assert_close_equivariant, dtypes, elements, groups_, image_groups, in_mode, representations
 
 
 def random_cnn(fields: int, channels: int = 3) -> nn.Module:
@@ -41,7 +41,7 @@ def test_frame_averaging_errors():
         fa(torch.randn(2, 3, 8, 8))
 
 
-@given(groups_(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+@given(groups_(), st.data(), dtypes, MODES)
 def test_gru_equivariant_over_sequences(G, data, dtype, mode):
     rho_x = data.draw(representations(G, max_components=3))
     rho_h = data.draw(representations(G, permutation_only=True, max_components=3))
@@ -49,8 +49,7 @@ def test_gru_equivariant_over_sequences(G, data, dtype, mode):
     with torch.no_grad():
         for p in cell.parameters():
             p.normal_()
-    cell.train(mode == "train")
-    f = cell.export() if mode == "export" else cell
+    f = in_mode(cell, mode)
     T, B = 6, 3
     xs = torch.randn(T, B, rho_x.dim, dtype=dtype)
     h0 = torch.randn(B, rho_h.dim, dtype=dtype)

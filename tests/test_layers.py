@@ -8,7 +8,7 @@ from equinn import (
     EquivariantLayerNorm, EquivariantMLP, GroupPooling, InvariantProjection, NormNonlinearity, PointwiseNonlinearity,
 )
 from groups import C, D
-from strategies import act, assert_close_equivariant, dtypes, elements, groups_, representations
+from strategies import MODES, act, assert_close_equivariant, dtypes, elements, groups_, in_mode, representations
 
 
 def _perturb(module):
@@ -37,13 +37,12 @@ def test_norm_nonlinearity(G, data, dtype):
     _check(module, rho, rho, data.draw(elements(G)), dtype)
 
 
-@given(groups_(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+@given(groups_(), st.data(), dtypes, MODES)
 def test_layer_norm(G, data, dtype, mode):
     rho = data.draw(representations(G, permutation_only=(mode == "export")))
     module = EquivariantLayerNorm(rho).to(dtype)
     _perturb(module)
-    module.train(mode == "train")
-    f = module.export() if mode == "export" else module
+    f = in_mode(module, mode)
     _check(f, rho, rho, data.draw(elements(G)), dtype)
 
 
@@ -76,13 +75,12 @@ def test_invariant_projection(G, data, dtype):
     _check(proj, rho, proj.rho_out, data.draw(elements(G)), dtype)
 
 
-@given(groups_(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+@given(groups_(), st.data(), dtypes, MODES)
 def test_mlp(G, data, dtype, mode):
     rho_in, rho_out = data.draw(representations(G)), data.draw(representations(G))
     mlp = EquivariantMLP(rho_in, rho_out, hidden=G.regular * 3, layers=data.draw(st.integers(0, 2))).to(dtype)
     _perturb(mlp)
-    mlp.train(mode == "train")
-    f = mlp.export() if mode == "export" else mlp
+    f = in_mode(mlp, mode)
     _check(f, rho_in, rho_out, data.draw(elements(G)), dtype)
 
 

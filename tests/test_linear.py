@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from equinn import EquivariantConv1x1, EquivariantLinear, expand_once
 from groups import C, D, transform_image
-from strategies import act, assert_close_equivariant, dtypes, elements, groups_, image_groups, representations
+from strategies import MODES, act, assert_close_equivariant, dtypes, elements, groups_, image_groups, in_mode, representations
 
 
 def _randomise_bias(layer):
@@ -17,26 +17,24 @@ def _randomise_bias(layer):
             layer.bias_coefficients.normal_()
 
 
-@given(groups_(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+@given(groups_(), st.data(), dtypes, MODES)
 def test_linear_equivariance(G, data, dtype, mode):
     rho_in, rho_out = data.draw(representations(G)), data.draw(representations(G))
     layer = EquivariantLinear(rho_in, rho_out).to(dtype)
     _randomise_bias(layer)
-    layer.train(mode == "train")
-    f = layer.export() if mode == "export" else layer
+    f = in_mode(layer, mode)
     x = torch.randn(7, rho_in.dim, dtype=dtype)
     g = data.draw(elements(G))
     with torch.no_grad():
         assert_close_equivariant(f(act(rho_in, g, x)), act(rho_out, g, f(x)), x, f"{rho_in}→{rho_out}, g={g}")
 
 
-@given(image_groups(), st.data(), dtypes, st.sampled_from(["train", "eval", "export"]))
+@given(image_groups(), st.data(), dtypes, MODES)
 def test_conv1x1_equivariance_moves_pixels_too(G, data, dtype, mode):
     rho_in, rho_out = data.draw(representations(G, max_components=3)), data.draw(representations(G, max_components=3))
     layer = EquivariantConv1x1(rho_in, rho_out).to(dtype)
     _randomise_bias(layer)
-    layer.train(mode == "train")
-    f = layer.export() if mode == "export" else layer
+    f = in_mode(layer, mode)
     x = torch.randn(3, rho_in.dim, 6, 6, dtype=dtype)
     g = data.draw(elements(G))
     with torch.no_grad():
@@ -166,9 +164,7 @@ def _sign_outputs(G):
 def test_character_basis_product_matches_dense_and_is_equivariant(G, mode, out):
     """Large batches out of regular fields of sign-only groups take the block-diagonal path
     (equinn.isotypic): same map as the dense product, gradients included, float64 to 1e-12."""
-    from equinn.isotypic import MIN_ROWS
-
-    from equinn.isotypic import SignFourier
+    from equinn.isotypic import MIN_ROWS, SignFourier
 
     torch.manual_seed(0)
     with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):  # small, exact
