@@ -3,10 +3,13 @@
 Reads ``<logdir>/metrics.jsonl`` and writes, under ``out``:
 - ``eval.csv``: env_steps, wall_s (training time so far), eval_return (mean of the episodes), eval_return_std;
 - ``train.csv``: env_steps, wall_s, return of every training episode;
+- ``updates.csv``: env_steps, wall_s and every logged update metric (losses, KLs, gradient norms, the
+  policy's entropy, the return range S, the mean imagined λ-return) at each logging interval;
 - ``summary.json``: task, agent, train ratio, steps reached, the evaluation returns, training time
   per 10k env steps between consecutive evaluations, the date and machine, and the run's sittings
   (each start or resume: time, env steps, code commit, machine — from ``sittings.jsonl``);
-- ``curve.png``: evaluation (and training-episode) return against env steps — needs matplotlib
+- ``curve.png``: evaluation (and training-episode) return against env steps, and below it the
+  actor's diagnostics (entropy, return range S, imagined return) — needs matplotlib
   (``pip install -e ".[plot]"``); without it the other files are still written and the command says so.
 """
 from __future__ import annotations
@@ -60,17 +63,25 @@ def summarise(config: dict, rows: list[dict]) -> dict:
     }
 
 
+def _round(value) -> str:
+    """Six significant digits: float32 metrics carry about seven, and a KL of 1e-6 keeps its digits."""
+    return "" if value is None else f"{value:.6g}"
+
+
 def write(logdir: str | Path, out: str | Path) -> dict:
     logdir, out = Path(logdir), Path(out)
     config, rows = read_metrics(logdir)
     out.mkdir(parents=True, exist_ok=True)
-    for name, key, extra in [("eval", "eval/return", ("eval/return_std",)), ("train", "train/return", ())]:
+    updates = [r for r in rows if "updates" in r]
+    update_keys = sorted({k for r in updates for k in r} - {"env_steps", "wall_s"})
+    for name, key, columns in [("eval", "eval/return", ["eval/return", "eval/return_std"]),
+                               ("train", "train/return", ["train/return"]), ("updates", "updates", update_keys)]:
         with open(out / f"{name}.csv", "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["env_steps", "wall_s", key.replace("/", "_"), *(k.replace("/", "_") for k in extra)])
+            w.writerow(["env_steps", "wall_s", *(k.replace("/", "_") for k in columns)])
             for r in rows:
                 if key in r:
-                    w.writerow([r["env_steps"], r.get("wall_s", ""), round(r[key], 3), *(round(r[k], 3) for k in extra)])
+                    w.writerow([r["env_steps"], r.get("wall_s", ""), *(_round(r.get(k)) for k in columns)])
     summary = {**summarise(config, rows), "sittings": read_sittings(logdir)}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     summary["plot"] = plot(summary, rows, out / "curve.png")
@@ -87,17 +98,29 @@ def plot(summary: dict, rows: list[dict], path: Path) -> str:
         return "not written: matplotlib is not installed (pip install -e \".[plot]\")"
     train = [(r["env_steps"], r["train/return"]) for r in rows if "train/return" in r]
     evals = [(r["env_steps"], r["eval/return"], r.get("eval/return_std", 0.0)) for r in rows if "eval/return" in r]
-    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
+    updates = [r for r in rows if "entropy" in r]
+    fig, (ax, diag) = plt.subplots(2, 1, figsize=(6, 6), dpi=120, sharex=True, gridspec_kw={"height_ratios": (3, 2)})
     if train:
         ax.scatter(*zip(*train), s=6, alpha=0.35, color="tab:gray", label="training episodes")
     if evals:
         x, y, s = zip(*evals)
         ax.errorbar(x, y, yerr=s, marker="o", capsize=3, color="tab:blue", label="evaluation (mode, mean ± std)")
-    ax.set_xlabel("environment steps")
     ax.set_ylabel("episode return")
     ax.set_title(f"{summary['agent']} on {summary['task']}, train ratio {summary['train_ratio']:g}")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
+    # why the policy explores or not: its entropy against the scale its advantages are divided by (eq. 2)
+    if updates:
+        x = [r["env_steps"] for r in updates]
+        diag.plot(x, [r["entropy"] for r in updates], color="tab:red", label="policy entropy (left)")
+        diag.set_ylabel("entropy (nats)")
+        scale = diag.twinx()
+        scale.plot(x, [r["return_scale"] for r in updates], color="tab:green", label="return range S (right)")
+        scale.plot(x, [r["return"] for r in updates], color="tab:purple", ls="--", label="imagined λ-return (right)")
+        handles = diag.get_legend_handles_labels()[0] + scale.get_legend_handles_labels()[0]
+        diag.legend(handles=handles, loc="center right", fontsize=7)
+    diag.grid(alpha=0.3)
+    diag.set_xlabel("environment steps")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
