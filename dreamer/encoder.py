@@ -16,6 +16,7 @@ Weight sources (``EncoderConfig.weights``):
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -136,7 +137,9 @@ def imagenet_weights(cfg: EncoderConfig) -> tuple[dict | None, str]:
     previous = socket.getdefaulttimeout()
     socket.setdefaulttimeout(DOWNLOAD_TIMEOUT_S)  # a blocked network must not stall training
     try:
-        state = torch.hub.load_state_dict_from_url(IMAGENET_URL, map_location="cpu", progress=False)
+        # torch.hub announces the download on stdout, where the CLIs print their JSON result
+        with contextlib.redirect_stdout(sys.stderr):
+            state = torch.hub.load_state_dict_from_url(IMAGENET_URL, map_location="cpu", progress=False)
     except Exception as e:  # noqa: BLE001 - offline: URLError at once, or a timeout
         return None, f"no file in {cached.parent} and no download ({type(e).__name__})"
     finally:

@@ -1,10 +1,11 @@
 """The frozen frame-averaged ResNet-18 (issue 6): weight loading, sources, equivariance."""
+import sys
 import urllib.error
 
 import pytest
 import torch
 
-from dreamer.encoder import EncoderConfig, EncoderWeightsError, build_encoder, load_resnet_weights
+from dreamer.encoder import EncoderConfig, EncoderWeightsError, build_encoder, imagenet_weights, load_resnet_weights
 from dreamer.resnet import ResNet18
 from groups import C, D, transform_image
 
@@ -40,6 +41,19 @@ def test_imagenet_state_dict_loads_as_is(offline):
     frames = torch.randint(0, 256, (3, 3, 64, 64), dtype=torch.uint8)
     assert enc.source.startswith("imagenet")
     torch.testing.assert_close(enc(frames), reference(frames.float() / 255), rtol=0, atol=0)
+
+
+def test_download_attempt_keeps_stdout_for_results(offline, monkeypatch, capsys):
+    """torch.hub announces a download on stdout; the CLIs print their JSON there, so it goes to stderr."""
+    def announce_then_fail(url, **kwargs):
+        sys.stdout.write(f'Downloading: "{url}"\n')
+        raise urllib.error.URLError("offline")
+
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", announce_then_fail)
+    state, why = imagenet_weights(EncoderConfig(weights="auto"))
+    assert state is None and "no download (URLError)" in why
+    out, err = capsys.readouterr()
+    assert out == "" and "Downloading" in err
 
 
 def test_hub_cache_is_found(offline):
