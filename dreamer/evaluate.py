@@ -1,9 +1,20 @@
-"""``python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]``:
+"""``python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…] [values=true]``:
 the trained agent of a run directory, E episodes with the policy's mode, returns printed as JSON;
-``video=eval.gif`` also writes the first episode as a GIF (:mod:`dreamer.video`)."""
+``video=eval.gif`` also writes the first episode as a GIF (:mod:`dreamer.video`).
+
+``values=true`` also checks the learned heads against what the episodes actually gave:
+- the critic v(s_t) against the discounted return-to-go G_t = Σ_k γ^k r_{t+1+k} observed after s_t
+  (what the λ-returns of eq. 1 estimate), over the steps whose episode runs on long enough that the
+  time limit cuts off at most ``TAIL`` of G (γ^(L−t) ≤ TAIL);
+- the reward head r̂(s_t) against the reward r_t received on arriving at observation t.
+Episodes too short for that leave the value comparison empty ("steps": 0). The critic learns the
+value of the sampling policy and is checked here under its mode, so some gap is expected while the
+policy's std is large; a factor of several says the critic has not caught up with the policy.
+"""
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -15,10 +26,44 @@ from envs import UserError, key_values
 from .encoder import EncoderWeightsError
 from .train import CHECKPOINT, Setup, evaluate_policy, load_checkpoint, resolve_device
 
-KEYS = ("logdir", "episodes", "seed", "device", "video")
+KEYS = ("logdir", "episodes", "seed", "device", "video", "values")
+TAIL = 0.05  # the largest share of the return-to-go that the time limit may cut off
 
 
-def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None) -> list[float]:
+def returns_to_go(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """G_t = Σ_{k ≥ 0} γ^k rewards[t + k], up to the end of the episode."""
+    out, running = np.zeros(len(rewards)), 0.0
+    for t in reversed(range(len(rewards))):
+        running = rewards[t] + gamma * running
+        out[t] = running
+    return out
+
+
+def _compare(predicted: np.ndarray, actual: np.ndarray) -> dict:
+    varies = len(actual) > 1 and actual.std() > 0 and predicted.std() > 0
+    corr = float(np.corrcoef(predicted, actual)[0, 1]) if varies else None
+    return {"predicted_mean": float(predicted.mean()), "actual_mean": float(actual.mean()),
+            "mean_abs_error": float(np.abs(predicted - actual).mean()), "correlation": corr}
+
+
+def calibration(values: list[np.ndarray], predicted_rewards: list[np.ndarray], rewards: list[np.ndarray],
+                gamma: float) -> dict:
+    """The critic and reward head against the episodes (per episode, step t: v(s_t), r̂(s_t), r_{t+1})."""
+    cut = math.ceil(math.log(TAIL) / math.log(gamma))
+    v, g = [], []
+    for value, reward in zip(values, rewards):
+        keep = max(len(reward) - cut, 0)
+        v.append(value[:keep]), g.append(returns_to_go(reward, gamma)[:keep])
+    v, g = np.concatenate(v), np.concatenate(g)
+    value = {"gamma": gamma, "min_steps_after": cut, "steps": len(g), **(_compare(v, g) if len(g) else {})}
+    # r̂(s_t) predicts r_t, the reward of the step before: pair it with the previous step's reward
+    r_hat = np.concatenate([p[1:] for p in predicted_rewards])
+    r = np.concatenate([x[:-1] for x in rewards])
+    return {"value": value, "reward": {"steps": len(r), **_compare(r_hat, r)}}
+
+
+def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None,
+             values: bool = False) -> dict:
     path = Path(logdir) / CHECKPOINT
     if not path.is_file():
         raise UserError(f"no checkpoint in {logdir} (expected {path}); train first with python -m dreamer.train")
@@ -26,12 +71,29 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     cfg = ckpt["config"]
     torch.set_num_threads(cfg.threads)
     setup = Setup(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
-    setup.agent.load_state_dict(ckpt["agent"])
+    agent = setup.agent
+    agent.load_state_dict(ckpt["agent"])
+    trace = [[] for _ in range(episodes)]  # per episode: (v(s_t), r̂(s_t), r_{t+1})
+
+    @torch.no_grad()
+    def record(episode, state, reward):
+        feat = state.feat
+        trace[episode].append((agent.actor_critic.critic(feat).mean.item(), agent.world_model.reward(feat).item(), reward))
+
     env = setup.make_env()
     try:
-        return evaluate_policy(setup, env, episodes, seed=seed, video=None if video is None else Path(video))
+        returns = evaluate_policy(setup, env, episodes, seed=seed, video=None if video is None else Path(video),
+                                  on_step=record if values else None)
     finally:
         env.close()
+    report = {"returns": returns, "mean": float(np.mean(returns)), "std": float(np.std(returns))}
+    if video is not None:
+        report["video"] = video
+    if values:
+        columns = [np.asarray(episode_trace).T for episode_trace in trace]
+        report.update(calibration([c[0] for c in columns], [c[1] for c in columns], [c[2] for c in columns],
+                                  cfg.model.gamma))
+    return report
 
 
 def main(argv: list[str]) -> int:
@@ -45,13 +107,14 @@ def main(argv: list[str]) -> int:
                     raise UserError(f"{key} must be a {'positive' if key == 'episodes' else 'non-negative'} integer, "
                                     f"got {options[key]!r}")
                 options[key] = int(options[key])
-        returns = evaluate(**options)
+        if "values" in options:
+            if options["values"] not in ("true", "false"):
+                raise UserError(f"values must be true or false, got {options['values']!r}")
+            options["values"] = options["values"] == "true"
+        report = evaluate(**options)
     except (UserError, EncoderWeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    report = {"returns": returns, "mean": float(np.mean(returns)), "std": float(np.std(returns))}
-    if "video" in options:
-        report["video"] = options["video"]
     print(json.dumps(report))
     return 0
 

@@ -163,9 +163,11 @@ class Policy:
         return self.prev_action
 
 
-def evaluate_policy(setup: Setup, env, episodes: int, seed: int, video: Path | None = None) -> list[float]:
+def evaluate_policy(setup: Setup, env, episodes: int, seed: int, video: Path | None = None,
+                    on_step=None) -> list[float]:
     """Returns of ``episodes`` episodes with the policy's mode (no exploration noise); with
-    ``video``, the first episode's observations are written there as a GIF."""
+    ``video``, the first episode's observations are written there as a GIF. ``on_step(episode,
+    state, reward)``, if given, sees each posterior state s_t and the reward r_{t+1} its action earned."""
     setup.agent.eval()
     actor, returns, frames = Policy(setup), [], []
     for episode in range(episodes):
@@ -177,6 +179,8 @@ def evaluate_policy(setup: Setup, env, episodes: int, seed: int, video: Path | N
                 frames.append(setup.layout.pixels(obs["image"]))
             action = actor(setup.observe(obs), first, explore=False)
             obs, reward, terminated, truncated, _ = env.step(action)
+            if on_step is not None:
+                on_step(episode, actor.state, float(reward))
             total, first, done = total + reward, False, terminated or truncated
         returns.append(total)
     if video is not None:

@@ -61,7 +61,8 @@ def test_eval_videos_and_report(tmp_path, capsys):
 
     from dreamer import report
 
-    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "eval_video=true", "eval_every=40") == 0
+    # γ = 0.9 keeps the value check's cut (29 steps) inside a 250-step episode
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "eval_video=true", "eval_every=40", "model.gamma=0.9") == 0
     videos = sorted((tmp_path / "run" / "videos").glob("*.gif"))
     assert [v.name for v in videos] == ["eval_0000040.gif", "eval_0000080.gif"]
     def duration_ms(path):  # GIF merges identical consecutive frames, so count time, not frames
@@ -79,6 +80,15 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert evaluate.main([f"logdir={tmp_path / 'run'}", "episodes=1", f"video={out}"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["video"] == str(out)
     assert duration_ms(out) == 251 * 40
+
+    # the critic and reward head against the episode (values=true): 250 agent steps, the last 29 cut
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "episodes=1", "values=true"]) == 0
+    checked = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert checked["value"]["gamma"] == 0.9 and checked["value"]["min_steps_after"] == 29
+    assert checked["value"]["steps"] == 250 - 29 and checked["reward"]["steps"] == 249
+    assert checked["value"]["actual_mean"] > 0  # cartpole's swing-up reward is positive everywhere
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "values=maybe"]) == 2
+    assert "values must be true or false" in capsys.readouterr().err
 
     # the learning curve as committed files: CSVs from metrics.jsonl, a summary, a plot
     assert report.main([f"logdir={tmp_path / 'run'}", f"out={tmp_path / 'curve'}"]) == 0
@@ -196,3 +206,22 @@ def test_corrupt_or_incompatible_checkpoint(tmp_path, capsys):
     (tmp_path / "run" / "checkpoint.pt").write_bytes(b"garbage")
     assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 2
     assert "corrupt or unreadable" in capsys.readouterr().err
+
+
+def test_value_calibration_against_known_returns():
+    """G_t by hand for constant rewards; a critic that predicts G exactly scores zero error, the cut
+    drops the steps whose return the time limit truncates, and r̂(s_t) is paired with r_t."""
+    gamma, L = 0.5, 12
+    rewards = np.ones(L)
+    G = evaluate.returns_to_go(rewards, gamma)
+    np.testing.assert_allclose(G, (1 - gamma ** (L - np.arange(L))) / (1 - gamma), rtol=1e-15)
+    cut = 5  # ceil(log 0.05 / log 0.5): γ^5 = 0.03 ≤ 5 %
+    reward_trace = np.arange(L, dtype=float)  # r_{t+1} = t
+    r_hat = np.concatenate([[7.0], reward_trace[:-1]])  # a perfect reward head: r̂(s_t) = r_t = t − 1
+    out = evaluate.calibration([G, G], [r_hat, r_hat], [rewards, rewards], gamma)["value"]
+    assert out["min_steps_after"] == cut and out["steps"] == 2 * (L - cut)
+    assert out["mean_abs_error"] == 0.0 and out["actual_mean"] == pytest.approx(G[:L - cut].mean())
+    shifted = evaluate.calibration([G + 1.0], [r_hat], [rewards], gamma)["value"]
+    assert shifted["mean_abs_error"] == pytest.approx(1.0) and shifted["correlation"] == pytest.approx(1.0)
+    rewards_out = evaluate.calibration([G], [r_hat], [reward_trace], gamma)["reward"]
+    assert rewards_out["steps"] == L - 1 and rewards_out["mean_abs_error"] == 0.0
