@@ -73,12 +73,11 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     setup = Setup(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
     agent = setup.agent
     agent.load_state_dict(ckpt["agent"])
-    trace = [[] for _ in range(episodes)]  # per episode: (v(s_t), r̂(s_t), r_{t+1})
+    feats, rewards = [[] for _ in range(episodes)], [[] for _ in range(episodes)]  # s_t and r_{t+1}
 
-    @torch.no_grad()
     def record(episode, state, reward):
-        feat = state.feat
-        trace[episode].append((agent.actor_critic.critic(feat).mean.item(), agent.world_model.reward(feat).item(), reward))
+        feats[episode].append(state.feat)
+        rewards[episode].append(reward)
 
     env = setup.make_env()
     try:
@@ -89,10 +88,12 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     report = {"returns": returns, "mean": float(np.mean(returns)), "std": float(np.std(returns))}
     if video is not None:
         report["video"] = video
-    if values:
-        columns = [np.asarray(episode_trace).T for episode_trace in trace]
-        report.update(calibration([c[0] for c in columns], [c[1] for c in columns], [c[2] for c in columns],
-                                  cfg.model.gamma))
+    if values:  # the heads run once per episode, on all its states, after the episodes
+        with torch.no_grad():
+            feat = [torch.cat(f) for f in feats]
+            v = [agent.actor_critic.critic(f).mean.double().cpu().numpy() for f in feat]
+            r_hat = [agent.world_model.reward(f).double().cpu().numpy() for f in feat]
+        report.update(calibration(v, r_hat, [np.asarray(r) for r in rewards], cfg.model.gamma))
     return report
 
 
