@@ -98,13 +98,13 @@ def test_eval_videos_and_report(tmp_path, capsys):
         rows = list(csv.DictReader(f))
     evals = [r for r in logged if "eval/return" in r]
     assert [(int(r["env_steps"]), float(r["eval_return"])) for r in rows] == \
-        [(r["env_steps"], pytest.approx(r["eval/return"], rel=1e-5, abs=1e-12)) for r in evals]  # 6 digits
+        [(r["env_steps"], float(f"{r['eval/return']:.6g}")) for r in evals]  # six significant digits
     with open(tmp_path / "curve" / "updates.csv") as f:
         update_rows = list(csv.DictReader(f))
     logged_updates = [r for r in logged if "updates" in r]
     assert len(update_rows) == len(logged_updates) > 0
     assert [float(r["entropy"]) for r in update_rows] == \
-        [pytest.approx(r["entropy"], rel=1e-5, abs=1e-12) for r in logged_updates]
+        [float(f"{r['entropy']:.6g}") for r in logged_updates]
     assert {"loss_world_model", "kl_dyn", "kl_rep", "return_scale", "updates"} <= set(update_rows[0])
     assert summary["env_steps_reached"] == 80 and summary["train_ratio"] == 16
     assert summary["eval_return"] == {str(r["env_steps"]): round(r["eval/return"], 1) for r in evals}
