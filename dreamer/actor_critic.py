@@ -25,7 +25,7 @@ from equinn import EquivariantMLP, expand_once
 from groups import Representation
 
 from .config import ModelConfig
-from .distributions import TwoHot, gaussian_entropy, gaussian_log_prob
+from .distributions import TwoHot, gaussian_entropy, gaussian_log_prob, wide
 from .rssm import State
 
 
@@ -45,8 +45,8 @@ class Actor(nn.Module):
         self.min_std, self.max_std = cfg.action_min_std, cfg.action_max_std
 
     def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(mean, std) of π(· | s); std is invariant and shared within each action field."""
-        out = self.net(feat)
+        """(mean, std) of π(· | s), in float32; std is invariant and shared within each action field."""
+        out = wide(self.net(feat))
         a = self.rho_action.dim
         mean = torch.tanh(out[..., :a])
         std = (self.max_std - self.min_std) * torch.sigmoid(out[..., a:] + 2.0) + self.min_std

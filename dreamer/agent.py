@@ -7,6 +7,8 @@
 | dreamerv3    | C_1 (none)        | CNN encoder trained end-to-end, image reconstruction     |
 
 All three are the same classes; the group and the observation model are the only differences.
+``compute_dtype`` is the precision of their products and activations (``dreamer.runtime``): with
+bfloat16 every update and every action runs under autocast, over float32 master weights.
 Latents are Gaussian for all three (the paper's choice, app. D.1), so the DreamerV3 baseline
 differs from EquiDreamer only in what the paper changes: pixels and image reconstruction.
 """
@@ -23,13 +25,16 @@ from .actor_critic import ActorCritic
 from .config import AGENTS, ModelConfig
 from .observations import DMC_PIXELS, IMAGE, ObservationLayout
 from .rssm import State
+from .runtime import autocast
 from .world_model import WorldModel
 
 
 class Agent(nn.Module):
     def __init__(self, kind: str, symmetry: Symmetry, cfg: ModelConfig = ModelConfig(),
-                 embed_fields: int = 512, layout: ObservationLayout = DMC_PIXELS):
+                 embed_fields: int = 512, layout: ObservationLayout = DMC_PIXELS,
+                 compute_dtype: torch.dtype = torch.float32):
         super().__init__()
+        self.compute_dtype = compute_dtype
         if kind not in AGENTS:
             raise ValueError(f"unknown agent {kind!r}; valid: {', '.join(AGENTS)}")
         self.kind, self.cfg, self.layout = kind, cfg, layout
@@ -54,6 +59,10 @@ class Agent(nn.Module):
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"model": self.model_opt, "actor": self.actor_opt, "critic": self.critic_opt}
 
+    def autocast(self):
+        """The precision context of every forward pass of the agent (a no-op for float32)."""
+        return autocast(next(self.parameters()).device, self.compute_dtype)
+
     @torch.no_grad()
     def act(self, obs: dict, prev_action: torch.Tensor, is_first: torch.Tensor, state: State | None,
             explore: bool) -> tuple[torch.Tensor, State]:
@@ -61,13 +70,14 @@ class Agent(nn.Module):
         then an action — sampled (``explore``) or the policy's mode. ``obs`` holds "embed" (B, ρ_e.dim)
         or "image" (B, C, H, W) uint8, and any vectors (B, n); returns the action in [−1, 1] and the new state."""
         step = {k: v[None] for k, v in obs.items()}  # a sequence of length 1
-        embed = self.world_model.obs_model.embed(step)
-        noise = None if explore else torch.zeros(1, *prev_action.shape[:1], self.world_model.rssm.rho_stoch.dim,
-                                                  device=prev_action.device)
-        post, _ = self.world_model.rssm.observe(embed, prev_action[None], is_first[None], state, noise=noise)
-        state = State(post.h[-1], post.z[-1], post.mean[-1], post.std[-1])
-        actor = self.actor_critic.actor
-        action = actor.sample(state.feat) if explore else actor.mode(state.feat)
+        with self.autocast():
+            embed = self.world_model.obs_model.embed(step)
+            noise = None if explore else torch.zeros(1, *prev_action.shape[:1], self.world_model.rssm.rho_stoch.dim,
+                                                      device=prev_action.device)
+            post, _ = self.world_model.rssm.observe(embed, prev_action[None], is_first[None], state, noise=noise)
+            state = State(post.h[-1], post.z[-1], post.mean[-1], post.std[-1])
+            actor = self.actor_critic.actor
+            action = actor.sample(state.feat) if explore else actor.mode(state.feat)
         return action.clamp(-1, 1), state
 
     def parameter_counts(self) -> dict[str, int]:
@@ -77,7 +87,8 @@ class Agent(nn.Module):
                 "critic": count(self.actor_critic.critic)}
 
     def train_world_model(self, batch: dict) -> tuple[dict, State]:
-        loss, metrics, post = self.world_model.loss(batch)
+        with self.autocast():
+            loss, metrics, post = self.world_model.loss(batch)
         self.model_opt.zero_grad(set_to_none=True)
         loss.backward()
         metrics["grad_norm/world_model"] = nn.utils.clip_grad_norm_(self.world_model.parameters(), self.cfg.model_clip)
@@ -86,7 +97,8 @@ class Agent(nn.Module):
 
     def train_actor_critic(self, post: State) -> dict:
         """One update from imagination out of every posterior state of the batch."""
-        actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten())
+        with self.autocast():
+            actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten())
         self.actor_opt.zero_grad(set_to_none=True)
         self.critic_opt.zero_grad(set_to_none=True)
         (actor_loss + critic_loss).backward()
@@ -105,7 +117,8 @@ class Agent(nn.Module):
         return metrics
 
 
-def make_agent(task: str, agent: str = "equidreamer", cfg: ModelConfig = ModelConfig(), embed_fields: int = 512) -> Agent:
+def make_agent(task: str, agent: str = "equidreamer", cfg: ModelConfig = ModelConfig(), embed_fields: int = 512,
+               compute_dtype: torch.dtype = torch.float32) -> Agent:
     """The ``agent`` for a declared task: its group and action representation come from ``envs``."""
     if agent not in AGENTS:
         raise ValueError(f"unknown agent {agent!r}; valid: {', '.join(AGENTS)}")
@@ -114,4 +127,4 @@ def make_agent(task: str, agent: str = "equidreamer", cfg: ModelConfig = ModelCo
         symmetry, layout = env.unwrapped.symmetry, ObservationLayout.of(env.observation_space)
     finally:
         env.close()
-    return Agent(agent, symmetry, cfg, embed_fields, layout)
+    return Agent(agent, symmetry, cfg, embed_fields, layout, compute_dtype)

@@ -24,7 +24,8 @@ import torch
 from envs import UserError, key_values
 
 from .encoder import EncoderWeightsError
-from .train import CHECKPOINT, Setup, evaluate_policy, load_checkpoint, resolve_device
+from .runtime import configure, resolve_device
+from .train import CHECKPOINT, Setup, evaluate_policy, load_checkpoint
 
 KEYS = ("logdir", "episodes", "seed", "device", "video", "values")
 TAIL = 0.05  # the largest share of the return-to-go that the time limit may cut off
@@ -69,7 +70,7 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         raise UserError(f"no checkpoint in {logdir} (expected {path}); train first with python -m dreamer.train")
     ckpt = load_checkpoint(path)
     cfg = ckpt["config"]
-    torch.set_num_threads(cfg.threads)
+    configure(cfg.threads)
     setup = Setup(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
     agent = setup.agent
     agent.load_state_dict(ckpt["agent"])

@@ -89,7 +89,7 @@ class RSSM(nn.Module):
         # softplus acts pointwise on regular fields, so the std is in ρ_r like the mean (eq. 6)
         mean, std = out.chunk(2, -1)
         std = F.softplus(std) + self.min_std
-        return (mean if noise is None else mean + std * noise), mean, std
+        return (mean if noise is None else mean + std * noise.to(mean.dtype)), mean, std
 
     def _gru_input(self, z: torch.Tensor, action_part: torch.Tensor) -> torch.Tensor:
         return F.silu(self.img_in_norm(self.img_in_z(z) + action_part))
@@ -126,7 +126,7 @@ class RSSM(nn.Module):
             embed_part = self.post_e(embed)  # (T, B, hidden), for the whole sequence at once
             action_part = self.img_in_a(action * keep)
             for t in range(T):
-                h, z = state.h * keep[t], state.z * keep[t]
+                h, z = state.h * keep[t].to(state.h.dtype), state.z * keep[t].to(state.z.dtype)
                 h = self.gru(self._gru_input(z, action_part[t]), h)
                 out = self.post_out(F.silu(self.post_norm(self.post_h(h) + embed_part[t])))
                 eps = torch.randn_like(state.z) if noise is None else noise[t]

@@ -37,6 +37,7 @@ from .config import AGENTS, ModelConfig
 from .encoder import EncoderConfig, EncoderWeightsError, build_encoder
 from .provenance import code_version, machine
 from .replay import Replay
+from .runtime import PRECISIONS, configure, resolve_device, resolve_precision
 from .video import write_gif
 
 CHECKPOINT = "checkpoint.pt"
@@ -61,6 +62,7 @@ class TrainConfig:
     log_every: int = 1_000          # environment steps
     logdir: str = ""                # default runs/<task>-<agent>-<seed>
     device: str = "auto"            # auto: cuda when available, else cpu
+    precision: str = "auto"         # auto | float32 | bfloat16 (auto: bf16 where the device multiplies in it)
     threads: int = 2                # CPU threads for torch
     progress: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -98,18 +100,12 @@ def parse(argv: list[str]) -> TrainConfig:
         raise UserError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(sorted(envs.tasks()))}")
     if cfg.device not in ("auto", "cpu") and not cfg.device.startswith("cuda"):
         raise UserError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
+    if cfg.precision not in PRECISIONS:
+        raise UserError(f"precision must be one of {', '.join(PRECISIONS)}, got {cfg.precision!r}")
     for name in ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every", "log_every", "action_repeat"):
         if getattr(cfg, name) is not None and getattr(cfg, name) < 1:
             raise UserError(f"{name} must be >= 1, got {getattr(cfg, name)}")
     return cfg
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise UserError("device=cuda requested but no CUDA device is available; use device=cpu")
-    return torch.device(name)
 
 
 class Setup:
@@ -117,7 +113,8 @@ class Setup:
 
     def __init__(self, cfg: TrainConfig, device: torch.device, log=print):
         self.cfg, self.device = cfg, device
-        self.agent = make_agent(cfg.task, cfg.agent, cfg.model).to(device)
+        self.compute_dtype = resolve_precision(cfg.precision, device)
+        self.agent = make_agent(cfg.task, cfg.agent, cfg.model, compute_dtype=self.compute_dtype).to(device)
         self.layout = self.agent.layout
         self.action_dim = self.agent.symmetry.action.dim
         self.encoder = None
@@ -138,7 +135,9 @@ class Setup:
         if self.encoder is None:
             image = {"image": pixels}
         else:
-            image = {"embed": self.encoder(torch.from_numpy(pixels[None]))[0].half().cpu().numpy()}
+            with self.agent.autocast():
+                embed = self.encoder(torch.from_numpy(pixels[None]))[0]
+            image = {"embed": embed.half().cpu().numpy()}
         return {**image, **{k: np.asarray(obs[k], np.float32) for k in self.layout.vectors}}
 
     def obs_batch(self, x: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -259,7 +258,7 @@ def load_checkpoint(path: Path, cfg: TrainConfig | None = None) -> dict:
 def train(cfg: TrainConfig) -> dict:
     if cfg.action_repeat is None:
         cfg = dataclasses.replace(cfg, action_repeat=envs.default_action_repeat(cfg.task))
-    torch.set_num_threads(cfg.threads)
+    runtime = configure(cfg.threads)
     device = resolve_device(cfg.device)
     logdir = Path(cfg.logdir or f"runs/{cfg.task}-{cfg.agent}-{cfg.seed}")
     ckpt_path = logdir / CHECKPOINT
@@ -286,7 +285,8 @@ def train(cfg: TrainConfig) -> dict:
     with open(logdir / "sittings.jsonl", "a") as f:  # one line per start or resume: what ran, where
         f.write(json.dumps({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                             "env_steps": counters["env_steps"], "code": code_version(), "torch": torch.__version__,
-                            "device": str(device), "threads": cfg.threads, "machine": machine()}) + "\n")
+                            "device": str(device), "precision": str(setup.compute_dtype).removeprefix("torch."),
+                            **runtime, "machine": machine()}) + "\n")
     logger = Logger(logdir, counters.get("wall_s", 0.0), None if ckpt is None else counters["env_steps"])
     env, eval_env = setup.make_env(), setup.make_env()
     actor = Policy(setup)

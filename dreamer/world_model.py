@@ -24,7 +24,7 @@ from equinn import EquivariantMLP
 from groups import Group, Representation, direct_sum
 
 from .config import ModelConfig, fields
-from .distributions import TwoHot, bernoulli_log_prob, gaussian_kl, symlog
+from .distributions import TwoHot, bernoulli_log_prob, gaussian_kl, symlog, wide
 from .networks import ConvDecoder, ConvEncoder
 from .rssm import RSSM, State
 
@@ -45,7 +45,7 @@ class EmbeddingPrediction(nn.Module):
         return parts[0] if len(parts) == 1 else torch.cat(parts, -1)
 
     def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
-        pred = self.predictor(feat)
+        pred = wide(self.predictor(feat))
         d = self.image_dim
         loss = 1 - F.cosine_similarity(pred[..., :d], embed[..., :d], dim=-1)
         if self.vectors:
@@ -82,10 +82,10 @@ class ImageReconstruction(nn.Module):
 
     def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
         target = self._pixels(batch)
-        recon = self.decoder(feat.flatten(0, 1)).unflatten(0, feat.shape[:2])
+        recon = wide(self.decoder(feat.flatten(0, 1)).unflatten(0, feat.shape[:2]))
         loss = (recon - target).pow(2).flatten(2).sum(-1)
         if self.vectors:
-            loss = loss + (self.vector_decoder(feat) - torch.cat(self._vectors(batch), -1)).pow(2).sum(-1)
+            loss = loss + (wide(self.vector_decoder(feat)) - torch.cat(self._vectors(batch), -1)).pow(2).sum(-1)
         return loss
 
 
@@ -129,7 +129,7 @@ class WorldModel(nn.Module):
         return TwoHot(self.reward_head(feat)).mean
 
     def cont(self, feat: torch.Tensor) -> torch.Tensor:
-        return torch.sigmoid(self.cont_head(feat)[..., 0])
+        return torch.sigmoid(wide(self.cont_head(feat)[..., 0]))
 
     def loss(self, batch: dict, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, dict, State]:
         """The world-model loss on a batch of sequences, batch-major (B, T, …) as sampled from replay.

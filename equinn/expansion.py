@@ -13,6 +13,12 @@ once (one small matmul), and the blocks are placed back in the representation's 
 - eval with no gradient needed: once, cached until a parameter changes (in place or replaced);
 - inside ``with expand_once(model):``: once for the whole block, autograd graph kept, so a time
   loop (the RSSM, the GRU) reuses one expansion for all steps and backward still works.
+
+Precision: the expansion always runs in the parameters' own dtype (float32 master weights, float64
+in the exactness tests), with autocast off, so an equivariant weight is exactly the intertwiner it
+stands for. Under ``torch.autocast`` a layer computes in autocast's dtype (bfloat16, float16) with a
+copy of the expansion cast once per expansion — once per sequence under ``expand_once`` — rather
+than once per call as autocast would cast a weight that is not a leaf parameter.
 """
 from __future__ import annotations
 
@@ -119,26 +125,60 @@ def _group_by_type(rho: Representation):
 class Expandable(nn.Module):
     """A module whose forward uses tensors expanded from its own parameters (see module docstring)."""
 
-    def _expand(self) -> tuple[torch.Tensor, ...]:
+    def _expand(self) -> tuple[torch.Tensor | None, ...]:
         raise NotImplementedError
 
-    def expanded(self) -> tuple[torch.Tensor, ...]:
+    def _expand_exact(self) -> tuple[torch.Tensor | None, ...]:
+        device = next(self.parameters(recurse=False)).device.type
+        with torch.autocast(device, enabled=False):
+            return self._expand()
+
+    def expanded(self, dtype: torch.dtype | None = None) -> tuple[torch.Tensor | None, ...]:
+        """The expanded tensors in the parameters' dtype, or cast to ``dtype`` (once per expansion)."""
         shared = self.__dict__.get("_shared")
         if shared is not None:  # inside expand_once: one expansion for the whole block
             if not shared:
-                shared.append(self._expand())
-            return shared[0]
-        params = list(self.parameters(recurse=False))
-        needs_grad = torch.is_grad_enabled() and any(p.requires_grad for p in params)
-        if self.training or needs_grad:
-            return self._expand()
-        key = tuple((p.data_ptr(), p._version, p.dtype, p.device) for p in params)
-        cache = self.__dict__.get("_eval_cache")
-        if cache is None or cache[0] != key:
-            with torch.no_grad():
-                cache = (key, self._expand())
-            self.__dict__["_eval_cache"] = cache
-        return cache[1]
+                shared.append(self._expand_exact())
+            tensors = shared[0]
+        else:
+            params = list(self.parameters(recurse=False))
+            needs_grad = torch.is_grad_enabled() and any(p.requires_grad for p in params)
+            if self.training or needs_grad:
+                tensors = self._expand_exact()
+            else:
+                key = tuple((p.data_ptr(), p._version, p.dtype, p.device) for p in params)
+                cache = self.__dict__.get("_eval_cache")
+                if cache is None or cache[0] != key:
+                    with torch.no_grad():
+                        cache = (key, self._expand_exact())
+                    self.__dict__["_eval_cache"] = cache
+                tensors = cache[1]
+        return tensors if dtype is None else self.cast(tensors, dtype)
+
+    def cast(self, tensors: tuple[torch.Tensor | None, ...], dtype: torch.dtype) -> tuple[torch.Tensor | None, ...]:
+        """An expansion's tensors in ``dtype``, cast once for as long as that expansion is current."""
+        if all(t is None or t.dtype == dtype for t in tensors):
+            return tensors
+        return self.derived(("cast", dtype), tensors, lambda: tuple(None if t is None else t.to(dtype) for t in tensors))
+
+    def derived(self, key, source, compute):
+        """``compute()``, memoised for as long as ``source`` (an expansion) is the current one."""
+        memo = self.__dict__.setdefault("_derived", {})
+        hit = memo.get(key)
+        if hit is None or hit[0] is not source:  # the memo holds ``source``, so its id cannot be reused
+            hit = memo[key] = (source, compute())
+        return hit[1]
+
+
+def compute_dtype(x: torch.Tensor) -> torch.dtype:
+    """The dtype an equivariant layer computes in for input ``x``: autocast's where autocast is on
+    for x's device and would cast x (float32 or already its dtype), else x's own."""
+    device = x.device.type
+    if torch.is_autocast_enabled(device):
+        low = torch.get_autocast_dtype(device)
+        if x.dtype in (torch.float32, low):
+            return low
+    return x.dtype
 
 
 @contextlib.contextmanager

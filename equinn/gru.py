@@ -47,7 +47,7 @@ class EquivariantGRUCell(nn.Module):
         r = h_r.add_(i_r).sigmoid_()
         z = h_z.add_(i_z).sigmoid_()
         n = i_n.add(h_n.mul_(r)).tanh_()
-        return (h - n).mul_(z).add_(n)
+        return (h.to(n.dtype) - n).mul_(z).add_(n)  # the state stays in the gates' dtype under autocast
 
     @torch.no_grad()
     def export(self) -> nn.GRUCell:

@@ -7,8 +7,8 @@ from torch import nn
 
 from groups import Representation
 
-from .expansion import BlockExpansion, Expandable
-from .isotypic import MIN_ROWS, SignFourier
+from .expansion import BlockExpansion, Expandable, compute_dtype
+from .fourier import FourierProduct, takes_fourier
 
 
 class EquivariantLinear(Expandable):
@@ -19,10 +19,10 @@ class EquivariantLinear(Expandable):
     regular field, none on a standard field). Initialised so that unit-variance inputs give
     unit-variance outputs (times ``gain``); the bias starts at zero.
 
-    From regular fields to regular fields and one-dimensional irreps of C_2, D_1 or D_2, for
-    batches of at least ``MIN_ROWS`` rows and layers wide enough to pay for the transforms, the
-    product runs block-diagonally in the character basis (:mod:`equinn.isotypic`, |G|× fewer
-    multiply-adds); otherwise, and always for ``export()``, it is the dense ``F.linear``.
+    From regular fields to regular fields and irreps, for batches of at least ``MIN_ROWS`` rows,
+    the product can run block-diagonally in the group's Fourier basis (:mod:`equinn.fourier`,
+    up to |G|× fewer multiply-adds), where that measured faster on this machine at this precision
+    and batch; otherwise, and always for ``export()``, it is the dense ``F.linear``.
     """
 
     def __init__(self, rho_in: Representation, rho_out: Representation, bias: bool = True, gain: float = 1.0):
@@ -34,8 +34,7 @@ class EquivariantLinear(Expandable):
         n_bias = self.bias_expansion.n_coefficients if bias else 0
         self.bias_coefficients = nn.Parameter(torch.zeros(n_bias)) if n_bias else None
         self.gain = gain
-        fast = SignFourier.applies(rho_in, rho_out) and SignFourier.pays(rho_in, rho_out)
-        self.sign_fourier = SignFourier(rho_in, rho_out) if fast else None
+        self.fourier = FourierProduct(rho_in, rho_out) if FourierProduct.applies(rho_in, rho_out) else None
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -54,19 +53,17 @@ class EquivariantLinear(Expandable):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check_features(x.shape[-1] if x.dim() else 0)
-        weight, bias = self.expanded()
-        if self.sign_fourier is not None and x.numel() >= MIN_ROWS * x.shape[-1]:
-            return self.sign_fourier.apply(x, self._blocks(weight), bias)
+        dtype = compute_dtype(x)
+        exact = self.expanded()
+        if self.fourier is not None and takes_fourier(self.fourier, exact[0], x, dtype):
+            # blocks from the exact expansion, then cast: once per expansion (so once per
+            # sequence under expand_once, and once while the eval cache holds)
+            blocks = self.derived(("fourier", dtype), exact,
+                                  lambda: [b.to(dtype) for b in self.fourier.blocks(exact[0])])
+            bias = exact[1]
+            return self.fourier.apply(x.to(dtype), blocks, None if bias is None else bias.to(dtype))
+        weight, bias = self.cast(exact, dtype)
         return F.linear(x, weight, bias)
-
-    def _blocks(self, weight: torch.Tensor) -> torch.Tensor:
-        """The character-basis blocks of ``weight``, computed once per expansion (so once per
-        sequence under ``expand_once``, and once while the eval cache holds)."""
-        cached = self.__dict__.get("_blocks_of")
-        if cached is None or cached[0] is not weight:
-            cached = (weight, self.sign_fourier.blocks(weight))
-            self.__dict__["_blocks_of"] = cached
-        return cached[1]
 
     def _check_features(self, n: int) -> None:
         if n != self.rho_in.dim:
@@ -95,7 +92,7 @@ class EquivariantConv1x1(EquivariantLinear):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check_features(x.shape[-3] if x.dim() >= 3 else 0)
-        weight, bias = self.expanded()
+        weight, bias = self.expanded(compute_dtype(x))
         return F.conv2d(x, weight[:, :, None, None], bias)
 
     @torch.no_grad()

@@ -47,11 +47,13 @@ class EquivariantLayerNorm(Expandable):
         d = self.rho_in.dim
         if self.all_permutation:
             return F.layer_norm(x, (d,), weight, bias, self.eps)
+        dtype = x.dtype  # statistics in float32 at least, as F.layer_norm keeps them for bfloat16
+        x = x.to(torch.promote_types(dtype, torch.float32))
         if self.centered.any():
             mask = self.center_mask.to(x.dtype)
             x = x - mask * ((x * mask).sum(-1, keepdim=True) / mask.sum())
         x = F.rms_norm(x, (d,), weight, self.eps)
-        return x if bias is None else x + bias
+        return (x if bias is None else x + bias).to(dtype)
 
     @torch.no_grad()
     def export(self) -> nn.LayerNorm:

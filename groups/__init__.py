@@ -7,6 +7,7 @@
 (18, 5)
 """
 from .group import C, D, Group, GroupElement, cyclic_group, dihedral_group, group_from_name
+from .fourier import IrrepBlock, fourier_basis, irrep_type
 from .image import EXACT_IMAGE_ORDERS, check_image_group, transform_image
 from .intertwiner import component_basis, intertwiner_basis, intertwiner_dim
 from .representation import Representation, character_inner, direct_sum, endomorphism_dim
@@ -26,6 +27,9 @@ __all__ = [
     "intertwiner_basis",
     "intertwiner_dim",
     "component_basis",
+    "fourier_basis",
+    "irrep_type",
+    "IrrepBlock",
     "transform_image",
     "check_image_group",
     "EXACT_IMAGE_ORDERS",

@@ -2,6 +2,7 @@
 ``pytest --hypothesis-profile=thorough`` for a longer randomised search."""
 import os
 
+import pytest
 import torch
 from hypothesis import HealthCheck, settings
 
@@ -13,3 +14,19 @@ settings.register_profile("thorough", max_examples=400, deadline=None, suppress_
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 torch.set_num_threads(min(2, torch.get_num_threads()))
+
+# The Fourier-basis product is chosen per machine by timing (equinn.fourier); the tests pin the
+# choice, so that every run takes the same path: dense unless a test asks for the Fourier one with
+# ``block_product("always")``.
+import equinn.fourier  # noqa: E402
+
+equinn.fourier.set_block_product("never")
+
+
+
+@pytest.fixture
+def block_product():
+    """Set equinn's block-product mode for one test; the default ("never") comes back after it."""
+    previous = equinn.fourier.set_block_product("never")
+    yield equinn.fourier.set_block_product
+    equinn.fourier.set_block_product(previous)

@@ -9,7 +9,7 @@ from dreamer.observations import ObservationLayout
 from envs.dmc.domains import DOMAINS
 from envs.manipulation.tasks import SYMMETRY as MANIPULATION
 from envs.symmetry import Symmetry
-from equinn.isotypic import SignFourier
+from equinn.fourier import FourierProduct
 
 # The symmetries the tasks declare (envs): cartpole/acrobot (D_1 sign), cup catch (D_1 standard),
 # reacher (D_2, torques negate under both mirrors), manipulation (C_4: p, (dx, dy), dz, dθ).
@@ -138,11 +138,11 @@ def test_heads_actor_and_critic(name):
 
 
 @pytest.mark.parametrize("name", SYMMETRIES)
-def test_total_loss_is_invariant(name):
-    # every layer out of regular fields of D_1/D_2 takes the character-basis product at this
-    # batch, as at the default sizes (at SMALL's widths it would not pay on its own)
-    with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):
-        agent = _agent(name)
+@pytest.mark.parametrize("product", ["dense", "fourier"])
+def test_total_loss_is_invariant(name, product, block_product):
+    # at this batch every layer out of regular fields takes the product under test
+    block_product("always" if product == "fourier" else "never")
+    agent = _agent(name)
     wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
     batch = _batch(agent, B=8, T=64)  # 512 rows: the layers out of regular fields take their large-batch path
     B, T = batch["reward"].shape
@@ -157,11 +157,11 @@ def test_total_loss_is_invariant(name):
         return torch.stack([wm_loss, actor_loss, critic_loss]).detach()
 
     calls = []
-    original = SignFourier.apply
-    with mock.patch.object(SignFourier, "apply", lambda *a: calls.append(1) or original(*a)):
+    original = FourierProduct.apply
+    with mock.patch.object(FourierProduct, "apply", lambda *a: calls.append(1) or original(*a)):
         ref = losses(batch, noise, ac_noise)
     G = agent.symmetry.group
-    assert bool(calls) == SignFourier.applies(G.regular, G.regular)  # D_1, D_2: the block-diagonal path ran
+    assert bool(calls) == (product == "fourier" and G.order > 1)  # the block-diagonal path ran
     for g in agent.symmetry.group.elements:
         moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
                        "action": _act(rssm.rho_action, g, ac_noise["action"])}

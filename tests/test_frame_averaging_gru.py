@@ -83,23 +83,23 @@ def test_gru_export_and_gradients():
         assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
 
 
-@pytest.mark.parametrize("G", [D(1), D(2)])
-def test_gru_large_batches_take_the_character_basis_and_match_dense(G):
-    """Imagination's batches (≥ MIN_ROWS rows) run the gates block-diagonally: the same cell as
-    nn.GRUCell (float64 to 1e-12, gradients included) and still equivariant."""
+@pytest.mark.parametrize("G", [D(1), D(2), C(4)])
+def test_gru_large_batches_in_the_fourier_basis_match_dense(G, block_product):
+    """Imagination's batches (≥ MIN_ROWS rows) can run the gates block-diagonally: the same cell
+    as nn.GRUCell (float64 to 1e-12, gradients included) and still equivariant."""
     from unittest import mock
 
-    from equinn.isotypic import MIN_ROWS, SignFourier
+    from equinn.fourier import MIN_ROWS, FourierProduct
 
     torch.manual_seed(0)
-    with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):  # small, exact
-        cell = EquivariantGRUCell(G.regular * 64, G.regular * 32).double()
-    assert cell.input_gates.sign_fourier is not None and cell.hidden_gates.sign_fourier is not None
+    block_product("always")
+    cell = EquivariantGRUCell(G.regular * 64, G.regular * 32).double()
+    assert cell.input_gates.fourier is not None and cell.hidden_gates.fourier is not None
     x = torch.randn(MIN_ROWS, 64 * G.order, dtype=torch.float64, requires_grad=True)
     h = torch.randn(MIN_ROWS, 32 * G.order, dtype=torch.float64, requires_grad=True)
     calls = []
-    original = SignFourier.apply
-    with mock.patch.object(SignFourier, "apply", lambda *a: calls.append(1) or original(*a)):
+    original = FourierProduct.apply
+    with mock.patch.object(FourierProduct, "apply", lambda *a: calls.append(1) or original(*a)):
         fast = cell(x, h)
     assert len(calls) == 2
     (w_ih, b_ih), (w_hh, b_hh) = cell.input_gates._expand(), cell.hidden_gates._expand()

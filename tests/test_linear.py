@@ -1,4 +1,5 @@
 """EquivariantLinear and EquivariantConv1x1: exact equivariance, export, caching, init, errors."""
+import json
 from unittest import mock
 
 import pytest
@@ -149,32 +150,37 @@ def test_bad_construction_names_the_problem():
         EquivariantConv1x1(D(2).regular * 2, D(2).regular)(torch.randn(1, 6, 4, 4))
 
 
-def _sign_outputs(G):
-    """Outputs the character-basis product serves: regular fields, trivials (a value head) and a
-    mix of regular fields with every one-dimensional irrep, interleaved."""
+def _fourier_outputs(G):
+    """Outputs the Fourier-basis product serves: regular fields, trivials (a value head), and
+    regular fields interleaved with every irrep of the group."""
     mixed = G.regular * 8
     for irrep in G.irreps:
-        mixed = mixed + irrep * 5 + G.regular * 4
-    return {"regular": G.regular * 48, "trivial": G.trivial * 48, "mixed": mixed}
+        mixed = mixed + irrep * 3 + G.regular * 4
+    return {"regular": G.regular * 24, "trivial": G.trivial * 48, "mixed": mixed}
 
 
-@pytest.mark.parametrize("G", [C(2), D(1), D(2)])
+@pytest.mark.parametrize("G", [C(2), C(3), C(4), C(8), D(1), D(2), D(3), D(4), D(6)])
 @pytest.mark.parametrize("mode", ["train", "eval"])
 @pytest.mark.parametrize("out", ["regular", "trivial", "mixed"])
-def test_character_basis_product_matches_dense_and_is_equivariant(G, mode, out):
-    """Large batches out of regular fields of sign-only groups take the block-diagonal path
-    (equinn.isotypic): same map as the dense product, gradients included, float64 to 1e-12."""
-    from equinn.isotypic import MIN_ROWS, SignFourier
+def test_fourier_product_matches_dense_and_is_equivariant(G, mode, out, block_product):
+    """Large batches out of regular fields can run block-diagonally in the Fourier basis
+    (equinn.fourier): the same map as the dense product, gradients included, float64 to 1e-12,
+    for every group (sign irreps, absolutely irreducible and complex-type 2-D irreps)."""
+    from equinn.fourier import MIN_ROWS, FourierProduct
 
     torch.manual_seed(0)
-    with mock.patch.object(SignFourier, "pays", staticmethod(lambda rho_in, rho_out: True)):  # small, exact
-        layer = EquivariantLinear(G.regular * 64, _sign_outputs(G)[out]).double()
+    block_product("always")
+    layer = EquivariantLinear(G.regular * 16, _fourier_outputs(G)[out]).double()
     _randomise_bias(layer)
     layer.train(mode == "train")
-    assert layer.sign_fourier is not None
-    x = torch.randn(MIN_ROWS, 64 * G.order, dtype=torch.float64, requires_grad=True)
-    with mock.patch("torch.nn.functional.linear", side_effect=AssertionError("dense path taken")):
+    assert layer.fourier is not None
+    x = torch.randn(MIN_ROWS, 16 * G.order, dtype=torch.float64, requires_grad=True)
+    calls = []
+    original = FourierProduct.apply
+    with mock.patch("torch.nn.functional.linear", side_effect=AssertionError("dense path taken")), \
+            mock.patch.object(FourierProduct, "apply", lambda *a: calls.append(1) or original(*a)):
         fast = layer(x)
+    assert calls
     grads_fast = torch.autograd.grad((fast * fast.detach()).sum(), [x, *layer.parameters()])
     weight, bias = layer._expand()
     dense = torch.nn.functional.linear(x, weight, bias)
@@ -189,22 +195,47 @@ def test_character_basis_product_matches_dense_and_is_equivariant(G, mode, out):
     assert torch.equal(layer(small), layer.export()(small))
 
 
-def test_character_basis_only_where_every_irrep_is_a_sign_and_it_pays():
-    from equinn.isotypic import SignFourier
+def test_fourier_product_only_out_of_regular_fields_into_irreps_and_regular_fields():
+    from equinn.fourier import FourierProduct
 
-    # the update's wide layers at the default sizes (hidden 362 / 256 fields, deter 181)
-    for rho_in, rho_out in [(D(1).regular * 362, D(1).regular * 362), (D(2).regular * 256, D(2).regular * 256),
-                            (D(1).regular * 362, D(1).trivial * 255), (D(1).regular * 181, D(1).regular * 543)]:
-        assert EquivariantLinear(rho_in, rho_out).sign_fourier is not None, (rho_in, rho_out)
-    for rho_in, rho_out in [(C(4).regular * 64, C(4).regular * 64), (D(3).regular * 64, D(3).regular * 64),
-                            (C(1).regular * 64, C(1).regular * 64),
+    for rho_in, rho_out in [(D(1).regular * 362, D(1).regular * 362), (C(4).regular * 64, C(4).trivial * 255),
+                            (C(4).regular * 8, C(4).trivial + C(4).standard + C(4).trivial * 2),  # the C_4 actor
+                            (D(3).regular * 8, D(3).regular * 8 + D(3).standard)]:  # standard = irrep(1, 1)
+        assert EquivariantLinear(rho_in, rho_out).fourier is not None, (rho_in, rho_out)
+    for rho_in, rho_out in [(C(1).regular * 64, C(1).regular * 64),  # nothing to split
                             (D(1).regular * 64 + D(1).irrep(1, 0), D(1).regular * 64),  # an irrep input
-                            (D(2).regular * 64, D(2).regular * 64 + D(2).standard)]:
-        assert not SignFourier.applies(rho_in, rho_out), (rho_in, rho_out)
-        assert EquivariantLinear(rho_in, rho_out).sign_fourier is None, (rho_in, rho_out)
-    # structurally possible, but the transforms would cost more than the product saves
-    for rho_in, rho_out in [(D(1).regular * 362, D(1).irrep(1, 0) + D(1).trivial),  # the actor's output
-                            (D(1).regular * 362, D(1).trivial), (D(1).regular * 362, D(1).regular * 46),
-                            (D(2).regular * 16, D(2).regular * 16)]:
-        assert SignFourier.applies(rho_in, rho_out) and not SignFourier.pays(rho_in, rho_out)
-        assert EquivariantLinear(rho_in, rho_out).sign_fourier is None, (rho_in, rho_out)
+                            (D(2).regular * 8, D(2).regular * 8 + D(2).standard),  # D_2's standard: two irreps
+                            (C(2).regular * 8, C(2).standard)]:
+        assert not FourierProduct.applies(rho_in, rho_out), (rho_in, rho_out)
+        assert EquivariantLinear(rho_in, rho_out).fourier is None, (rho_in, rho_out)
+
+
+def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, tmp_path, monkeypatch):
+    """``auto`` times both products once per layer shape, rows, dtype and device, keeps the answer
+    on disk for the machine, and follows it; a batch below MIN_ROWS never measures."""
+    import equinn.fourier as fourier
+
+    monkeypatch.setenv("EQUINN_CACHE", str(tmp_path))
+    monkeypatch.setattr(fourier, "_choices", fourier._Choices())
+    block_product("auto")
+    layer = EquivariantLinear(D(2).regular * 8, D(2).regular * 8)
+    verdicts = iter([True, False])
+    measured = []
+    monkeypatch.setattr(fourier, "_measure", lambda *a: measured.append(a[2:]) or next(verdicts))
+    calls = []
+    original = fourier.FourierProduct.apply
+    monkeypatch.setattr(fourier.FourierProduct, "apply", lambda *a: calls.append(1) or original(*a))
+    layer(torch.randn(600, 32))  # 512 rows' bucket, training: measured faster → Fourier
+    layer(torch.randn(700, 32))  # same bucket: no second measurement
+    with torch.no_grad():
+        layer(torch.randn(2048, 32))  # forward only, another bucket: measured slower → dense
+    layer(torch.randn(100, 32))  # below MIN_ROWS
+    assert measured == [(512, torch.float32, torch.device("cpu"), True), (2048, torch.float32, torch.device("cpu"), False)]
+    assert len(calls) == 2
+    stored = json.loads((tmp_path / "block_product.json").read_text())
+    (choices,) = stored.values()
+    assert sorted(choices.values()) == [False, True]
+    monkeypatch.setattr(fourier, "_choices", fourier._Choices())  # a new process on the same machine
+    monkeypatch.setattr(fourier, "_measure", lambda *a: pytest.fail("measured again"))
+    layer(torch.randn(600, 32))
+    assert len(calls) == 3

@@ -1,0 +1,89 @@
+"""How this process computes: device, CPU threads, the memory allocator and the precision.
+
+Precision: ``float32``, ``bfloat16`` (matrix products and activations in bf16 under
+``torch.autocast``; float32 master weights, optimiser state, losses, KLs, two-hot log-probs,
+returns and norm statistics), or ``auto`` — bf16 where the device multiplies natively in it
+(a CPU with AMX-BF16 or AVX512-BF16, a CUDA GPU of compute capability ≥ 8.0), float32 elsewhere.
+
+Allocator: glibc returns every freed block above 32 MB (and the top of the heap) to the kernel, so
+each large activation of an update is a fresh mmap whose pages fault in on first touch; on the
+2-core machines here that made elementwise work on a 16384 × 724 float32 tensor 3–5× slower.
+:func:`keep_freed_memory` tells glibc to keep freed memory for reuse (the process's RSS then stays
+at its peak instead of oscillating around it).
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import platform
+
+import torch
+
+from envs import UserError
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError("device=cuda requested but no CUDA device is available; use device=cpu")
+    return torch.device(name)
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether ``device`` multiplies bf16 matrices in hardware (so bf16 is faster than float32)."""
+    if device.type == "cuda":
+        return torch.cuda.get_device_capability(device)[0] >= 8
+    if device.type == "cpu":
+        return _cpu_flags() & {"amx_bf16", "avx512_bf16"} != set()
+    return False
+
+
+def _cpu_flags() -> set[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def resolve_precision(name: str, device: torch.device) -> torch.dtype:
+    if name not in PRECISIONS:
+        raise UserError(f"precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
+    if name == "auto":
+        return torch.bfloat16 if native_bfloat16(device) else torch.float32
+    return getattr(torch, name)
+
+
+def autocast(device: torch.device, dtype: torch.dtype):
+    """The context the agent computes in: autocast to ``dtype``, or nothing for float32."""
+    if dtype == torch.float32:
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=dtype)
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _M_MMAP_MAX = -1, -3, -4
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc keep freed memory for reuse (module docstring); False where it does not apply."""
+    if platform.system() != "Linux":
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        ok = libc.mallopt(_M_MMAP_MAX, 0) and libc.mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
+    except (OSError, AttributeError):  # not glibc (musl, …)
+        return False
+    return bool(ok)
+
+
+def configure(threads: int) -> dict:
+    """Threads and allocator for a training or evaluation process; returns what was set."""
+    torch.set_num_threads(threads)
+    return {"threads": threads, "keep_freed_memory": keep_freed_memory()}

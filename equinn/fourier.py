@@ -1,0 +1,256 @@
+"""The block-diagonal product in the group's Fourier basis, for maps out of regular fields.
+
+In the real Fourier basis Q of :func:`groups.fourier_basis`, an equivariant map from F_in regular
+fields to F_out regular fields and any irreps splits into one small product per irrep ψ (Schur):
+
+- ψ absolutely irreducible (dimension d, m = d copies in ρ_r): the same (m·F_in × m·F_out) matrix
+  for each of ψ's d coordinates — d products of N rows;
+- ψ of complex type (C_n's 2-D irreps, m = 1): one (2·F_in × 2·F_out) product of N rows;
+
+and an output irrep of type ψ is extra columns of ψ's product. So the map costs Σ_ψ d·m²
+(or 4) multiply-adds per field pair instead of |G|² — 1/|G| of the dense product for the
+one-dimensional irreps of C_2, D_1, D_2 — plus the transforms u = Q x of the input fields and
+y = Qᵀ v of the output fields (small products, memory-bound). Whether that pays depends on the
+machine, the precision and the batch: :mod:`equinn.block_product` measures it.
+
+Both forms compute the same map; in floating point they differ by rounding (tests/test_linear.py
+compares them to 1e-12 in float64, gradients included).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from groups import Representation, fourier_basis, irrep_type
+
+
+class FourierProduct:
+    """x ↦ W x for W ∈ Hom_G(regular^F_in, ρ_out), run block-diagonally (module docstring)."""
+
+    def __init__(self, rho_in: Representation, rho_out: Representation):
+        if not FourierProduct.applies(rho_in, rho_out):
+            raise ValueError(f"no Fourier-basis product for {rho_in} → {rho_out}")
+        group = rho_in.group
+        self.n = n = group.order
+        self.f_in = rho_in.dim // n
+        q, blocks = fourier_basis(group)
+        fields, irreps = [], {b.irrep: [] for b in blocks}
+        for c, o in zip(rho_out.components, rho_out.offsets):
+            if c == group.regular:
+                fields.append(np.arange(o, o + n))
+            else:
+                irreps[irrep_type(c)].append(np.arange(o, o + c.dim))
+        self.f_out = len(fields)
+        self.field_rows = np.concatenate(fields) if fields else np.zeros(0, dtype=np.int64)
+        # the irreps whose Fourier coordinates some output reads, and where they sit in u = Q_in x
+        self.read, start = [], 0
+        for b in blocks:
+            if self.f_out or irreps[b.irrep]:
+                self.read.append((b, start, irreps[b.irrep]))
+                start += b.stop - b.start
+        self.q = q
+        self.q_in = np.concatenate([q[b.start:b.stop] for b, _, _ in self.read])
+        order = [self.field_rows] + [rows[k:k + 1] for b, _, comps in self.read for rows in comps
+                                     for k in range(b.dim)]
+        order = np.concatenate(order)
+        self.layout = None if np.array_equal(order, np.arange(rho_out.dim)) else np.argsort(order)
+        self.signature = f"{group}:{rho_in.dim}->{rho_out}"
+        self._cast: dict = {}
+
+    @staticmethod
+    def applies(rho_in: Representation, rho_out: Representation) -> bool:
+        """ρ_in is regular fields, ρ_out regular fields and irreps (in the irreps' own bases)."""
+        group = rho_in.group
+        return (group.order > 1 and all(c == group.regular for c in rho_in.components)
+                and all(c == group.regular or irrep_type(c) is not None for c in rho_out.components))
+
+    def _constants(self, like: torch.Tensor):
+        key = (like.device, like.dtype)
+        if key not in self._cast:
+            index = lambda a: torch.as_tensor(a, device=like.device)  # noqa: E731
+            self._cast[key] = (torch.tensor(self.q, dtype=like.dtype, device=like.device),
+                               torch.tensor(self.q_in, dtype=like.dtype, device=like.device),
+                               index(self.field_rows), None if self.layout is None else index(self.layout))
+        return self._cast[key]
+
+    def blocks(self, weight: torch.Tensor) -> list[torch.Tensor]:
+        """One matrix per irrep ψ read, (K_ψ, O_ψ), from the dense W (ρ_out.dim, ρ_in.dim)."""
+        q, q_in, field_rows, _ = self._constants(weight)
+        w_u = (weight.view(-1, self.f_in, self.n) @ q_in.T)  # (out, F_in, u): the input side transformed
+        if self.f_out:  # both sides transformed: (F_out, p, F_in, u)
+            w_reg = torch.einsum("pa,oaiu->opiu", q, w_u[field_rows].view(self.f_out, self.n, self.f_in, -1))
+        out = []
+        for b, us, comps in self.read:
+            m, p = b.copies, b.start
+            if b.complex_type:  # B[(k, i), (k', o)]: ψ's full 2 × 2 blocks
+                parts = []
+                if self.f_out:
+                    parts.append(w_reg[:, p:p + 2, :, us:us + 2].permute(3, 2, 1, 0))
+                parts += [w_u[rows, :, us:us + 2].permute(2, 1, 0)[..., None] for rows in comps]
+                out.append(torch.cat(parts, -1).reshape(2 * self.f_in, -1))
+            else:  # B[(c, i), (c', o)], the same for each of ψ's d coordinates (read at k = 0)
+                parts = []
+                if self.f_out:
+                    parts.append(w_reg[:, p:p + m, :, us:us + m].permute(3, 2, 1, 0).reshape(m * self.f_in, -1))
+                parts += [w_u[rows[0], :, us:us + m].T.reshape(-1, 1) for rows in comps]
+                out.append(torch.cat(parts, -1))
+        return out
+
+    def apply(self, x: torch.Tensor, blocks: list[torch.Tensor], bias: torch.Tensor | None) -> torch.Tensor:
+        q, q_in, _, layout = self._constants(x)
+        rows = x.shape[:-1]
+        u = (x.reshape(-1, self.f_in, self.n) @ q_in.T).transpose(1, 2).contiguous()  # (N, u, F_in)
+        n_rows = u.shape[0]
+        fourier, irreps = [], []  # v's coordinates in Q's order; the irrep outputs
+        for (b, us, comps), block in zip(self.read, blocks):
+            m = b.copies
+            if b.complex_type:
+                v = (u[:, us:us + 2].reshape(n_rows, -1) @ block).view(n_rows, 2, -1)
+                fourier.append(v[:, :, : self.f_out])
+                irreps += [v[:, :, self.f_out + j] for j in range(len(comps))]
+            else:
+                vs = [u[:, us + k * m: us + (k + 1) * m].reshape(n_rows, -1) @ block for k in range(b.dim)]
+                fourier += [v[:, : m * self.f_out].view(n_rows, m, self.f_out) for v in vs]
+                irreps += [torch.stack([v[:, m * self.f_out + j] for v in vs], -1) for j in range(len(comps))]
+        parts = []
+        if self.f_out:  # y = Qᵀ v per field
+            v = torch.cat(fourier, 1) if len(fourier) > 1 else fourier[0]
+            parts.append((v.transpose(1, 2) @ q).reshape(n_rows, -1))
+        parts += [y if y.dim() == 2 else y[:, None] for y in irreps]
+        y = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
+        if layout is not None:
+            y = y[:, layout]
+        y = y.reshape(*rows, y.shape[-1])
+        return y if bias is None else y + bias
+
+
+# -- when the Fourier product pays -----------------------------------------------------------------
+# Below this many rows a product is latency-bound (the world model's batch of 16 in its time loop),
+# the dense one is always taken, and its floats are those of ``export()``.
+MIN_ROWS = 512
+MODES = ("auto", "always", "never")
+_mode = "auto"
+
+
+def set_block_product(mode: str) -> str:
+    """Where layers out of regular fields take the Fourier product for batches of ≥ ``MIN_ROWS``
+    rows: ``auto`` (where it measured faster on this machine), ``always`` or ``never``.
+    Returns the previous mode."""
+    global _mode
+    if mode not in MODES:
+        raise ValueError(f"block product mode must be one of {', '.join(MODES)}, got {mode!r}")
+    previous, _mode = _mode, mode
+    return previous
+
+
+def takes_fourier(product: FourierProduct, weight: torch.Tensor, x: torch.Tensor, dtype: torch.dtype) -> bool:
+    """Whether a layer with this ``product`` runs ``x`` (in ``dtype``) block-diagonally."""
+    rows = x.numel() // max(x.shape[-1], 1)
+    if _mode == "never" or rows < MIN_ROWS:
+        return False
+    if _mode == "always":
+        return True
+    backward = torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad)
+    bucket = min(1 << (rows.bit_length() - 1), MEASURE_ROWS)
+    key = (f"{product.signature}|rows={bucket}|{str(dtype).removeprefix('torch.')}|{x.device.type}"
+           f"|{'train' if backward else 'forward'}")
+    return _choices.get(key, lambda: _measure(product, weight.detach(), bucket, dtype, x.device, backward))
+
+
+MEASURE_ROWS = 16384  # larger batches are decided by this size's measurement (both costs scale with rows)
+
+
+def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, device, backward: bool) -> bool:
+    """Time both products of this layer on random rows (forward, and backward where training needs
+    it), alternating, median of 5; the Fourier one is taken only where it is faster by 5 %."""
+    import statistics
+    import time
+
+    def timer(f):
+        def run():
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            start = time.perf_counter()
+            y = f()
+            if backward:
+                y.backward(torch.ones_like(y))
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            return time.perf_counter() - start
+        return run
+
+    with torch.autocast(device.type, enabled=False), torch.set_grad_enabled(backward):
+        x = torch.randn(rows, weight.shape[1], device=device, dtype=dtype, requires_grad=backward)
+        with torch.no_grad():
+            w = weight.to(dtype).clone().requires_grad_(backward)
+            blocks = [b.to(dtype).clone().requires_grad_(backward) for b in product.blocks(weight)]
+        dense = timer(lambda: torch.nn.functional.linear(x, w))
+        fourier = timer(lambda: product.apply(x, blocks, None))
+        dense(), fourier()  # warm-up
+        times = [(dense(), fourier()) for _ in range(5)]
+    return statistics.median(t[1] for t in times) < 0.95 * statistics.median(t[0] for t in times)
+
+
+class _Choices:
+    """Measured choices, kept for the process and on disk per machine (CPU model, threads, torch
+    version): a machine decides each layer shape once, so reruns of a seed take the same path."""
+
+    def __init__(self):
+        self._memory: dict[str, bool] | None = None
+
+    @staticmethod
+    def _path():
+        import os
+        from pathlib import Path
+
+        return Path(os.environ.get("EQUINN_CACHE", Path.home() / ".cache" / "equinn")) / "block_product.json"
+
+    @staticmethod
+    def _machine() -> str:
+        import platform
+
+        cpu = platform.processor() or "cpu"
+        try:
+            with open("/proc/cpuinfo") as f:
+                cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+        except OSError:
+            pass
+        return f"{cpu}|threads={torch.get_num_threads()}|torch {torch.__version__}"
+
+    def _load(self) -> dict:
+        import json
+
+        try:
+            stored = json.loads(self._path().read_text())
+        except (OSError, ValueError):
+            stored = {}
+        return stored if isinstance(stored, dict) else {}
+
+    def get(self, key: str, measure) -> bool:
+        import json
+        import os
+
+        machine = self._machine()
+        if self._memory is None:
+            self._memory = {k: v for k, v in self._load().get(machine, {}).items() if isinstance(v, bool)}
+        if key not in self._memory:
+            self._memory[key] = bool(measure())
+            path = self._path()
+            try:  # merged with what other processes stored meanwhile, then replaced atomically
+                stored = self._load()
+                stored.setdefault(machine, {}).update(self._memory)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_text(json.dumps(stored, indent=1, sort_keys=True))
+                os.replace(tmp, path)
+            except OSError:
+                pass  # a read-only home: the choice holds for this process only
+        return self._memory[key]
+
+
+_choices = _Choices()
+
+
+def block_product_choices() -> dict[str, bool]:
+    """The choices this process has made or loaded (layer shape, rows, dtype, device, mode → Fourier?)."""
+    return dict(_choices._memory or {})
