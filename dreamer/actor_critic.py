@@ -134,6 +134,7 @@ class ActorCritic(nn.Module):
         metrics = {
             "loss/actor": actor_loss.detach(), "loss/critic": critic_loss.detach(),
             "return": returns.mean(), "return_scale": self.return_scale.clone(), "entropy": entropy.mean().detach(),
-            "imag_reward": reward[1:].mean(),
+            "imag_reward": reward[1:].mean(), "advantage_abs": advantage.abs().mean(),
+            "logp_abs": logp.detach().abs().mean(),
         }
         return actor_loss, critic_loss, metrics

@@ -27,6 +27,11 @@ SYMMETRIES = {
 EMBED_FIELDS = 3
 SMALL = ModelConfig(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
 RTOL = 1e-5  # float32, whole model: several layers of rounding at width ≤ 64
+# bfloat16 (unit roundoff u = 2^-8): an equivariant layer under autocast rounds its input and its
+# output once each, so g·x and x differ by at most 2u per layer where ρ(g) is not a signed
+# permutation (where it is, bf16 rounding commutes with it and the error is that of the float32
+# reductions); 8u bounds the ≤ 4 such layers on any path to a loss, relative to the loss.
+BF16_RTOL = 8 * 2.0**-8
 
 
 def _layout(name, size=16):
@@ -48,9 +53,11 @@ def _act(rho, g, x):
     return x @ torch.tensor(rho(g), dtype=x.dtype).T
 
 
-def _close(a, b, what):
+def _close(a, b, what, rtol=RTOL, scale=0.0):
+    """‖a − b‖ ≤ rtol·(‖b‖ + scale) + 1e-6, ``scale`` the magnitude of what b was computed from
+    where b is a difference of larger terms."""
     err, ref = (a - b).norm().item(), b.norm().item()
-    assert err <= RTOL * ref + 1e-6, f"{what}: relative error {err / max(ref, 1e-30):.2e}"
+    assert err <= rtol * (ref + scale) + 1e-6, f"{what}: error {err:.2e}, ‖b‖ {ref:.2e}, scale {scale:.2e}"
 
 
 def _batch(agent, B=3, T=7):
@@ -139,10 +146,16 @@ def test_heads_actor_and_critic(name):
 
 @pytest.mark.parametrize("name", SYMMETRIES)
 @pytest.mark.parametrize("product", ["dense", "fourier"])
-def test_total_loss_is_invariant(name, product, block_product):
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_total_loss_is_invariant(name, product, precision, block_product):
+    """Each loss (world model, actor, critic) of a transformed batch equals the original's, in
+    float32 to rounding and under bfloat16 autocast to bf16's (BF16_RTOL), with the dense and the
+    Fourier-basis products."""
     # at this batch every layer out of regular fields takes the product under test
     block_product("always" if product == "fourier" else "never")
     agent = _agent(name)
+    agent.compute_dtype = getattr(torch, precision)
+    rtol = RTOL if precision == "float32" else BF16_RTOL
     wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
     batch = _batch(agent, B=8, T=64)  # 512 rows: the layers out of regular fields take their large-batch path
     B, T = batch["reward"].shape
@@ -152,9 +165,16 @@ def test_total_loss_is_invariant(name, product, block_product):
 
     def losses(b, post_noise, imag_noise):
         ac.return_scale.fill_(1.0)
-        wm_loss, _, post = wm.loss(b, noise=post_noise)
-        actor_loss, critic_loss, _ = ac.loss(wm, post.flatten(), noise=imag_noise)
-        return torch.stack([wm_loss, actor_loss, critic_loss]).detach()
+        with agent.autocast():
+            wm_loss, _, post = wm.loss(b, noise=post_noise)
+            actor_loss, critic_loss, metrics = ac.loss(wm, post.flatten(), noise=imag_noise)
+        assert all(x.dtype == torch.float32 for x in (wm_loss, actor_loss, critic_loss))  # losses in float32
+        # The actor loss is a mean of log π · advantage, advantages being differences of returns that
+        # the randomised heads here make ~1e7: its rounding scales with its terms, E|log π|·E|adv|,
+        # not with the mean itself (a small difference of large terms).
+        term_scale = (metrics["logp_abs"] * metrics["advantage_abs"]).item()
+        return {"world model": (wm_loss.detach(), 0.0), "actor": (actor_loss.detach(), term_scale),
+                "critic": (critic_loss.detach(), 0.0)}
 
     calls = []
     original = FourierProduct.apply
@@ -165,8 +185,9 @@ def test_total_loss_is_invariant(name, product, block_product):
     for g in agent.symmetry.group.elements:
         moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
                        "action": _act(rssm.rho_action, g, ac_noise["action"])}
-        _close(losses(_transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise), ref,
-               f"[world model, actor, critic] loss, g={g}")
+        moved = losses(_transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise)
+        for key, (value, scale) in ref.items():
+            _close(moved[key][0], value, f"{key} loss, g={g}", rtol, scale)
 
 
 @pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])

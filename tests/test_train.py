@@ -10,7 +10,7 @@ import torch
 from dreamer import evaluate, provenance, train
 
 TINY = ("steps=160 prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 eval_every=100000 eval_episodes=1 "
-        "checkpoint_every=80 log_every=40 threads=1 progress=false model.units=16 model.deter=8 model.stoch=4 "
+        "checkpoint_every=80 log_every=40 threads=1 progress=false precision=float32 model.units=16 model.deter=8 model.stoch=4 "
         "model.horizon=3 model.reward_bins=11 model.cnn_depth=4 encoder.weights=random").split()
 
 
@@ -18,9 +18,11 @@ def _run(tmp_path, *extra):
     return train.main([*TINY, f"logdir={tmp_path / 'run'}", *extra])
 
 
-@pytest.mark.parametrize("agent", ["equidreamer", "dreamer_plus", "dreamerv3"])
-def test_smoke_run_end_to_end(tmp_path, agent, capsys):
-    assert _run(tmp_path, "task=cartpole_swingup", f"agent={agent}") == 0
+@pytest.mark.parametrize("agent, precision", [("equidreamer", "float32"), ("dreamer_plus", "float32"),
+                                              ("dreamerv3", "float32"), ("equidreamer", "bfloat16"),
+                                              ("dreamerv3", "bfloat16")])
+def test_smoke_run_end_to_end(tmp_path, agent, precision, capsys):
+    assert _run(tmp_path, "task=cartpole_swingup", f"agent={agent}", f"precision={precision}") == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["env_steps"] == 160 and result["agent_steps"] == 40 and result["updates"] > 0
     assert result["eval/return"] == result["eval/return"]  # evaluated at the end (not NaN)
@@ -28,6 +30,10 @@ def test_smoke_run_end_to_end(tmp_path, agent, capsys):
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert any("loss/world_model" in r for r in rows) and any("eval/return" in r for r in rows)
     assert list((run / "tb").iterdir()) and (run / "checkpoint.pt").is_file()
+    sitting = json.loads((run / "sittings.jsonl").read_text().splitlines()[-1])
+    assert sitting["precision"] == precision and sitting["keep_freed_memory"] in (True, False)
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert all(v.dtype == torch.float32 for v in ckpt["agent"].values() if v.is_floating_point())  # master weights
     # the replay stores what the model trains on: cached embeddings, or frames only for DreamerV3
     chunk = next((run / "replay").glob("*.npz"))
     with np.load(chunk) as f:
@@ -190,6 +196,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
         (["steps=many"], "could not be converted"),
         (["encoder.weights=nope"], "valid: auto, imagenet, in_domain, random"),
         (["cartpole"], "key=value"),
+        (["precision=fp8"], "precision must be one of auto, float32, bfloat16"),
     ]:
         assert train.main([*args, f"logdir={tmp_path / 'run'}"]) == 2
         err = capsys.readouterr().err
