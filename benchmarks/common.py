@@ -15,14 +15,17 @@ def write_report(text: str, path: Path) -> None:
 
 
 def arguments(doc: str, report: str, rounds: int, extra=None) -> argparse.Namespace:
-    """The options every speed script takes (--rounds, --threads, --out), applied: torch threads, seed 0."""
+    """The options every speed script takes (--rounds, --threads, --out), applied as training applies
+    them (``dreamer.runtime.configure``: torch threads, glibc keeping freed memory), and seed 0."""
     import torch
+
+    from dreamer.runtime import configure
 
     parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=rounds)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / f"{report}.md")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    configure(args.threads)
     torch.manual_seed(0)
     return args

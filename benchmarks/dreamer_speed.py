@@ -1,17 +1,17 @@
-"""Cost of one EquiDreamer update on this CPU (issue 5), and the parameter counts of table 1.
+"""Cost of one update on this machine, per group and precision, and the parameter counts of table 1.
 
     python benchmarks/dreamer_speed.py      # writes benchmarks/results/dreamer_speed.md
 
 Batch 16 × 64 of cached embeddings (512 regular fields, as the frame-averaged ResNet-18 gives),
 default sizes (table 2), one world-model update and one actor-critic update with imagination of
-15 steps from all 1024 posterior states. Compared: EquiDreamer on a D_1 task (cartpole's action
-representation), the C_1 model of equal width (the same dense layer sizes, no weight sharing) and
-Dreamer+ (C_1 at equal parameter count, the paper's ablation).
+15 steps from all 1024 posterior states, in float32 and in bfloat16 (autocast). Compared:
+EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manipulation), and
+Dreamer+ (C_1 at equal parameter count, the paper's ablation), each in both precisions. Every
+layer out of regular fields takes the product that ``equinn.fourier`` measured faster here.
 """
 from __future__ import annotations
 
 import datetime
-import math
 import statistics
 import sys
 import time
@@ -19,8 +19,10 @@ from pathlib import Path
 
 import torch
 
-from dreamer import Agent, ModelConfig
+from dreamer import Agent
+from dreamer.provenance import code_version
 from envs.symmetry import Symmetry
+from equinn.fourier import block_product_choices
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -29,13 +31,13 @@ from common import arguments, machine, write_report  # noqa: E402
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
 MANIPULATION = Symmetry(C(4), C(4).trivial + C(4).standard + C(4).trivial * 2, {"image": C(4).trivial})
-PLAIN = Symmetry(C(1), C(1).trivial, {"image": C(1).trivial * 3})
-
-
-def equal_width(order: int) -> ModelConfig:
-    s = math.sqrt(order)
-    base = ModelConfig()
-    return base.replace(units=round(base.units * s), deter=round(base.deter * s), stoch=round(base.stoch * s))
+PRECISIONS = (torch.float32, torch.bfloat16)
+CONTENDERS = [  # (name, agent kind, symmetry)
+    ("Dreamer+ (C_1, equal parameters)", "dreamer_plus", CARTPOLE),
+    ("EquiDreamer, D_1 (cartpole)", "equidreamer", CARTPOLE),
+    ("EquiDreamer, D_2 (reacher)", "equidreamer", REACHER),
+    ("EquiDreamer, C_4 (manipulation)", "equidreamer", MANIPULATION),
+]
 
 
 def batch_for(agent: Agent, B: int = 16, T: int = 64) -> dict:
@@ -47,31 +49,32 @@ def batch_for(agent: Agent, B: int = 16, T: int = 64) -> dict:
     }
 
 
-def update_flops(agent: Agent) -> float:
-    """Floating-point operations of one update (matrix products; torch's own counter)."""
+def update_flops(agent: Agent, batch: dict) -> float:
+    """Floating-point operations of one update's matrix products (torch's own counter), on the
+    products the layers actually take."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    batch = batch_for(agent)
     with FlopCounterMode(display=False) as counter:
         _, post = agent.train_world_model(batch)
         agent.train_actor_critic(post.detach())
     return counter.get_total_flops()
 
 
-def gemm_rate(rounds: int = 10) -> float:
-    """FLOP/s of this machine's dense product at the update's typical shape (16384 × 724 × 724)."""
-    x, w = torch.randn(16384, 724), torch.randn(724, 724)
-    torch.nn.functional.linear(x, w)
+def gemm_rate(dtype: torch.dtype, rounds: int = 10) -> float:
+    """FLOP/s of this machine's dense product in ``dtype`` at the update's typical shape (16384 × 724 × 724)."""
+    x, w = torch.randn(16384, 724, dtype=dtype), torch.randn(724, 724, dtype=dtype)
+    for _ in range(2):
+        torch.nn.functional.linear(x, w)
     t0 = time.perf_counter()
     for _ in range(rounds):
         torch.nn.functional.linear(x, w)
     return 2 * 16384 * 724 * 724 * rounds / (time.perf_counter() - t0)
 
 
-def time_updates(agent: Agent, rounds: int) -> tuple[float, float]:
-    batch = batch_for(agent)
-    _, post = agent.train_world_model(batch)  # warm-up
-    agent.train_actor_critic(post.detach())
+def time_updates(agent: Agent, batch: dict, rounds: int) -> tuple[float, float]:
+    for _ in range(2):  # warm-up, and the Fourier-vs-dense measurements of every layer shape
+        _, post = agent.train_world_model(batch)
+        agent.train_actor_critic(post.detach())
     wm, ac = [], []
     for _ in range(rounds):
         t0 = time.perf_counter()
@@ -85,37 +88,46 @@ def time_updates(agent: Agent, rounds: int) -> tuple[float, float]:
 
 def main() -> int:
     args = arguments(__doc__, "dreamer_speed", rounds=5)
-
-    contenders = [
-        ("EquiDreamer, D_1 (cartpole)", Agent("equidreamer", CARTPOLE)),
-        ("C_1 model of equal width (D_1's dense sizes)", Agent("equidreamer", PLAIN, equal_width(2), embed_fields=1024)),
-        ("Dreamer+ (C_1, equal parameters)", Agent("dreamer_plus", CARTPOLE)),
-        ("EquiDreamer, D_2 (reacher)", Agent("equidreamer", REACHER)),
-    ]
-    times = {name: time_updates(agent, args.rounds) for name, agent in contenders}
-    flops = {name: update_flops(agent) for name, agent in contenders}
-    rate = gemm_rate()
-    d1_wm, d1_ac = times[contenders[0][0]]
-    eq_wm, eq_ac = times[contenders[1][0]]
+    rates = {dtype: gemm_rate(dtype) for dtype in PRECISIONS}
+    rows = {}
+    for dtype in PRECISIONS:
+        for name, kind, symmetry in CONTENDERS:
+            torch.manual_seed(0)
+            agent = Agent(kind, symmetry, compute_dtype=dtype)
+            batch = batch_for(agent)
+            wm, ac = time_updates(agent, batch, args.rounds)
+            rows[name, dtype] = (wm, ac, update_flops(agent, batch))
+    label = lambda dtype: str(dtype).removeprefix("torch.")  # noqa: E731
     lines = [
         f"# EquiDreamer update cost — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/dreamer_speed.py --rounds {args.rounds}` "
-        "(medians; batch 16 × 64, imagination 15 steps from 1024 states).",
+        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
+        f"Code: {code_version()}. Command: `python benchmarks/dreamer_speed.py --rounds {args.rounds}` "
+        "(medians; batch 16 × 64, imagination 15 steps from 1024 states; glibc keeps freed memory, as in training).",
         "",
-        "| model | world model | actor-critic | total | GFLOP per update | floor at the GEMM rate |",
-        "|---|---|---|---|---|---|",
-        *[f"| {name} | {wm:.2f} s | {ac:.2f} s | {wm + ac:.2f} s | {flops[name] / 1e9:.0f} | "
-          f"{flops[name] / rate:.2f} s |" for name, (wm, ac) in times.items()],
+        "Dense-product rate at 16384 × 724 × 724: " + ", ".join(
+            f"{label(d)} {r / 1e9:.0f} GFLOP/s" for d, r in rates.items()) + ".",
         "",
-        f"GFLOP: matrix products of one update as counted by torch.utils.flop_counter (layers out of "
-        f"regular fields of D_1/D_2 that take the character basis count their block-diagonal products, "
-        f"equinn.isotypic). Floor: those "
-        f"FLOPs at this machine's dense-product rate, {rate / 1e9:.0f} GFLOP/s (16384 × 724 × 724 F.linear) — "
-        "no implementation of the same update runs faster than that here.",
+        "| model | precision | world model | actor-critic | total | GFLOP | floor | total / floor | / Dreamer+ |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for dtype in PRECISIONS:
+        base = sum(rows[CONTENDERS[0][0], dtype][:2])
+        for name, _, _ in CONTENDERS:
+            wm, ac, flops = rows[name, dtype]
+            floor = flops / rates[dtype]
+            lines.append(f"| {name} | {label(dtype)} | {wm:.3f} s | {ac:.3f} s | {wm + ac:.3f} s | {flops / 1e9:.0f} | "
+                         f"{floor:.3f} s | {(wm + ac) / floor:.1f}× | {(wm + ac) / base:.2f}× |")
+    fourier = sorted(k for k, v in block_product_choices().items() if v)
+    lines += [
         "",
-        f"EquiDreamer D_1 / C_1 of equal width: {(d1_wm + d1_ac) / (eq_wm + eq_ac):.2f}× (target ≤ 1.3×); "
-        f"EquiDreamer D_1 total {d1_wm + d1_ac:.2f} s (target ≤ 1.0 s).",
+        "GFLOP: the matrix products of one update as torch.utils.flop_counter counts them, on the product "
+        "each layer takes. Floor: those FLOPs at this machine's dense-product rate for that precision — no "
+        "implementation of the same update runs faster than that here. / Dreamer+: total against Dreamer+'s "
+        "in the same precision.",
+        "",
+        f"Layers that took the Fourier-basis product (`equinn.fourier`, measured here): "
+        f"{'; '.join(fourier) if fourier else 'none — the dense product measured faster for every layer'}.",
         "",
         "## Parameters per module (the paper's table 1)",
         "",

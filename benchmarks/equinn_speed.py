@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from equinn import EquivariantGRUCell, EquivariantLinear, expand_once
-from groups import D
+from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import arguments, machine, write_report  # noqa: E402
@@ -53,37 +53,38 @@ def bench_linear(rounds: int):
     return train, evaluation
 
 
-def bench_character_basis(rounds: int):
-    """Large-batch layers out of regular fields of D_1 and D_2 at the update's shapes (default sizes:
-    hidden 362 / 256 fields, deter 181 / 128), whose product runs block-diagonally in the character
-    basis (equinn.isotypic), against nn.Linear of the same size; forward+backward."""
+def bench_fourier(rounds: int, dtype: torch.dtype):
+    """Layers out of regular fields at the update's shapes (default sizes: hidden 362 / 256 / 256
+    fields for D_1 / D_2 / C_4), forward+backward: the dense product (what nn.Linear of that size
+    costs) against the Fourier-basis product (equinn.fourier), each forced, in ``dtype``."""
+    import equinn.fourier as fourier
+
     shapes = [
-        ("hidden → hidden (actor, critic, heads)", D(1).regular * 362, D(1).regular * 362, 16384),
-        ("hidden → hidden (actor, critic, heads)", D(2).regular * 256, D(2).regular * 256, 16384),
-        ("hidden → 255 value bins (critic, reward head)", D(1).regular * 362, D(1).trivial * 255, 16384),
-        ("hidden → 255 value bins (critic, reward head)", D(2).regular * 256, D(2).trivial * 255, 16384),
+        ("hidden → hidden", D(1).regular * 362, D(1).regular * 362, 16384),
+        ("hidden → hidden", D(2).regular * 256, D(2).regular * 256, 16384),
+        ("hidden → hidden", C(4).regular * 256, C(4).regular * 256, 16384),
+        ("hidden → 255 value bins", D(1).regular * 362, D(1).trivial * 255, 16384),
+        ("hidden → 255 value bins", C(4).regular * 256, C(4).trivial * 255, 16384),
         ("GRU input gates, per imagination step", D(1).regular * 362, D(1).regular * 543, 1024),
-        ("GRU hidden gates, per imagination step", D(1).regular * 181, D(1).regular * 543, 1024),
+        ("GRU input gates, per imagination step", C(4).regular * 256, C(4).regular * 384, 1024),
     ]
     out = []
     for name, rho_in, rho_out, rows in shapes:
-        equi, plain = EquivariantLinear(rho_in, rho_out), torch.nn.Linear(rho_in.dim, rho_out.dim)
-        assert equi.sign_fourier is not None, name
+        layer = EquivariantLinear(rho_in, rho_out)
         x = torch.randn(rows, rho_in.dim, requires_grad=True)
 
-        def step(layer):
+        def step(mode):
             def f():
-                layer(x).sum().backward()
+                previous = fourier.set_block_product(mode)
+                for _ in range(max(1, 16384 // rows)):  # the small batches over as many rows as the large
+                    with torch.autocast("cpu", dtype=dtype, enabled=dtype != torch.float32):
+                        y = layer(x)
+                    y.float().sum().backward()
+                fourier.set_block_product(previous)
             return f
-        repeats = max(1, 16384 // rows)  # time the small batches over as many rows as the large
-
-        def repeated(f):
-            def g():
-                for _ in range(repeats):
-                    f()
-            return g
-        label = f"{name}: {rho_in.group}, {rho_in.dim}→{rho_out.dim}, batch {rows}" + (f" × {repeats}" if repeats > 1 else "")
-        out.append((label, *paired(repeated(step(equi)), repeated(step(plain)), rounds, warmup=1)))
+        label = f"{name}: {rho_in.group}, {rho_in.dim}→{rho_out.dim}, batch {rows}" + (
+            f" × {16384 // rows}" if rows < 16384 else "")
+        out.append((label, *paired(step("always"), step("never"), rounds, warmup=1)))
     return out
 
 
@@ -127,7 +128,7 @@ def main():
     (lin_e, lin_p), (ev_e, ev_p) = bench_linear(args.rounds)
     gru_e, gru_p = bench_gru(max(10, args.rounds // 3))
     warm, cold = bench_construction(args.rounds)
-    character = bench_character_basis(max(3, args.rounds // 12))
+    fourier = {dtype: bench_fourier(max(3, args.rounds // 12), dtype) for dtype in (torch.float32, torch.bfloat16)}
     rows = [
         ("EquivariantLinear D_4, 64 regular fields (512→512), batch 1024, forward+backward",
          f"{lin_e * 1e3:.2f} ms", f"{lin_p * 1e3:.2f} ms (nn.Linear)", lin_e / lin_p, "≤ 1.10×"),
@@ -148,12 +149,14 @@ def main():
         f"| construction of that linear layer (basis cache warm / first in a fresh process) | "
         f"{warm * 1e3:.2f} ms / {cold * 1e3:.1f} ms | | | ≤ 5 ms |",
         "",
-        "Layers out of regular fields of sign-only groups at large batch (block-diagonal product, "
-        "`equinn.isotypic`), forward+backward, at the shapes of one update:",
+        "Layers out of regular fields at the shapes of one update, forward+backward, the Fourier-basis "
+        "product (`equinn.fourier`) against the dense one of the same layer, both forced (`auto` takes "
+        "the Fourier one only where its own timing finds it ≥ 5 % faster):",
         "",
-        "| layer | equivariant | nn.Linear of the same size | ratio |",
-        "|---|---|---|---|",
-        *[f"| {label} | {e * 1e3:.0f} ms | {p * 1e3:.0f} ms | {e / p:.2f}× |" for label, e, p in character],
+        "| layer | precision | Fourier basis | dense | ratio |",
+        "|---|---|---|---|---|",
+        *[f"| {label} | {str(dtype).removeprefix('torch.')} | {e * 1e3:.1f} ms | {p * 1e3:.1f} ms | {e / p:.2f}× |"
+          for dtype, rows in fourier.items() for label, e, p in rows],
         "",
         "All targets met." if all(ok) else "Targets missed: " + ", ".join(
             name for name, good in zip(["linear train", "linear eval", "GRU", "construction"], ok) if not good),

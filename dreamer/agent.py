@@ -74,7 +74,7 @@ class Agent(nn.Module):
             embed = self.world_model.obs_model.embed(step)
             noise = None if explore else torch.zeros(1, *prev_action.shape[:1], self.world_model.rssm.rho_stoch.dim,
                                                       device=prev_action.device)
-            post, _ = self.world_model.rssm.observe(embed, prev_action[None], is_first[None], state, noise=noise)
+            post = self.world_model.rssm.posterior(embed, prev_action[None], is_first[None], state, noise=noise)
             state = State(post.h[-1], post.z[-1], post.mean[-1], post.std[-1])
             actor = self.actor_critic.actor
             action = actor.sample(state.feat) if explore else actor.mode(state.feat)

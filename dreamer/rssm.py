@@ -112,7 +112,22 @@ class RSSM(nn.Module):
         state: State | None = None,
         noise: torch.Tensor | None = None,
     ) -> tuple[State, State]:
-        """Posterior and prior states along a sequence, all tensors time-major (T, B, …).
+        """Posterior and prior states along a sequence, all tensors time-major (T, B, …): the
+        :meth:`posterior` states, and the prior's statistics p(z_t | h_t) at each of them."""
+        with expand_once(self):
+            post = self.posterior(embed, action, is_first, state, noise)
+            prior = State(post.h, *self.prior(post.h, None))  # only its statistics enter the loss (KL)
+        return post, prior
+
+    def posterior(
+        self,
+        embed: torch.Tensor,
+        action: torch.Tensor,
+        is_first: torch.Tensor,
+        state: State | None = None,
+        noise: torch.Tensor | None = None,
+    ) -> State:
+        """Posterior states q(z_t | h_t, e_t) along a sequence, time-major (T, B, …).
 
         ``action[t]`` is a_{t-1}, the action that led to observation t. Where ``is_first[t]`` the
         state and that action are reset to zero (a new episode). ``noise`` (T, B, ρ_z.dim), standard
@@ -132,9 +147,7 @@ class RSSM(nn.Module):
                 eps = torch.randn_like(state.z) if noise is None else noise[t]
                 state = State(h, *self._gaussian(out, eps))
                 posts.append(state)
-        post = stack(posts)
-        prior = State(post.h, *self.prior(post.h, None))  # only its statistics enter the loss (KL)
-        return post, prior
+        return stack(posts)
 
     def imagine(self, start: State, policy, horizon: int, noise: torch.Tensor | None = None):
         """Roll the prior forward from ``start`` under ``policy(feat) -> action`` for ``horizon`` steps.

@@ -136,9 +136,7 @@ class Expandable(nn.Module):
     def expanded(self, dtype: torch.dtype | None = None) -> tuple[torch.Tensor | None, ...]:
         """The expanded tensors in the parameters' dtype, or cast to ``dtype`` (once per expansion)."""
         shared = self.__dict__.get("_shared")
-        if shared is not None:  # inside expand_once: one expansion for the whole block
-            if not shared:
-                shared.append(self._expand_exact())
+        if shared:  # inside expand_once, after the block's first call: its one expansion
             tensors = shared[0]
         else:
             params = list(self.parameters(recurse=False))
@@ -153,6 +151,8 @@ class Expandable(nn.Module):
                         cache = (key, self._expand_exact())
                     self.__dict__["_eval_cache"] = cache
                 tensors = cache[1]
+            if shared is not None:
+                shared.append(tensors)
         return tensors if dtype is None else self.cast(tensors, dtype)
 
     def cast(self, tensors: tuple[torch.Tensor | None, ...], dtype: torch.dtype) -> tuple[torch.Tensor | None, ...]:

@@ -152,17 +152,20 @@ def takes_fourier(product: FourierProduct, weight: torch.Tensor, x: torch.Tensor
         return True
     backward = torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad)
     bucket = min(1 << (rows.bit_length() - 1), MEASURE_ROWS)
-    key = (f"{product.signature}|rows={bucket}|{str(dtype).removeprefix('torch.')}|{x.device.type}"
-           f"|{'train' if backward else 'forward'}")
-    return _choices.get(key, lambda: _measure(product, weight.detach(), bucket, dtype, x.device, backward))
+    key = (product.signature, bucket, dtype, x.device.type, backward)
+    choice = _choices.known.get(key)
+    if choice is None:
+        choice = _choices.get(key, lambda: _measure(product, weight.detach(), bucket, dtype, x.device, backward))
+    return choice
 
 
 MEASURE_ROWS = 16384  # larger batches are decided by this size's measurement (both costs scale with rows)
 
 
 def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, device, backward: bool) -> bool:
-    """Time both products of this layer on random rows (forward, and backward where training needs
-    it), alternating, median of 5; the Fourier one is taken only where it is faster by 5 %."""
+    """Time both products of this layer on random rows, alternating, median of 5; the Fourier one is
+    taken only where it is faster by 5 %. For training (``backward``) the time includes the backward
+    pass and computing the blocks from the dense weight, which a training forward does each time."""
     import statistics
     import time
 
@@ -181,11 +184,11 @@ def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, de
 
     with torch.autocast(device.type, enabled=False), torch.set_grad_enabled(backward):
         x = torch.randn(rows, weight.shape[1], device=device, dtype=dtype, requires_grad=backward)
+        w = weight.clone().requires_grad_(backward)
         with torch.no_grad():
-            w = weight.to(dtype).clone().requires_grad_(backward)
-            blocks = [b.to(dtype).clone().requires_grad_(backward) for b in product.blocks(weight)]
-        dense = timer(lambda: torch.nn.functional.linear(x, w))
-        fourier = timer(lambda: product.apply(x, blocks, None))
+            cached = [b.to(dtype) for b in product.blocks(weight)]
+        dense = timer(lambda: torch.nn.functional.linear(x, w.to(dtype)))
+        fourier = timer(lambda: product.apply(x, [b.to(dtype) for b in product.blocks(w)] if backward else cached, None))
         dense(), fourier()  # warm-up
         times = [(dense(), fourier()) for _ in range(5)]
     return statistics.median(t[1] for t in times) < 0.95 * statistics.median(t[0] for t in times)
@@ -196,7 +199,8 @@ class _Choices:
     version): a machine decides each layer shape once, so reruns of a seed take the same path."""
 
     def __init__(self):
-        self._memory: dict[str, bool] | None = None
+        self._memory: dict[str, bool] | None = None  # as stored: "signature|rows=…|dtype|device|mode"
+        self.known: dict[tuple, bool] = {}  # the same by key tuple, for the per-call lookup
 
     @staticmethod
     def _path():
@@ -226,7 +230,16 @@ class _Choices:
             stored = {}
         return stored if isinstance(stored, dict) else {}
 
-    def get(self, key: str, measure) -> bool:
+    def get(self, key: tuple, measure) -> bool:
+        import json
+        import os
+
+        signature, rows, dtype, device, backward = key
+        name = f"{signature}|rows={rows}|{str(dtype).removeprefix('torch.')}|{device}|{'train' if backward else 'forward'}"
+        self.known[key] = self._lookup(name, measure)
+        return self.known[key]
+
+    def _lookup(self, key: str, measure) -> bool:
         import json
         import os
 

@@ -239,3 +239,19 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     monkeypatch.setattr(fourier, "_measure", lambda *a: pytest.fail("measured again"))
     layer(torch.randn(600, 32))
     assert len(calls) == 3
+
+
+def test_expand_once_in_eval_takes_the_eval_cache():
+    """Acting runs a time loop of length 1 per step under expand_once in eval mode: the weights come
+    from the eval cache, expanded once for all steps, not once per step."""
+    layer = EquivariantLinear(D(2).regular * 4, D(2).regular * 4).eval()
+    x = torch.randn(3, 16)
+    with mock.patch.object(layer, "_expand", wraps=layer._expand) as expand, torch.no_grad():
+        for _ in range(5):
+            with expand_once(layer):
+                layer(x), layer(x)
+        assert expand.call_count == 1
+        layer.coefficients.mul_(2.0)
+        with expand_once(layer):
+            layer(x)
+        assert expand.call_count == 2

@@ -1,0 +1,180 @@
+"""Where a real ``dreamer.train`` run spends its wall clock, at train ratio 512.
+
+    python benchmarks/train_profile.py [--task cartpole_swingup] [--steps 1000]
+        # writes benchmarks/results/train_profile.md
+
+Runs ``dreamer.train`` in this process with its defaults (the task's encoder, precision auto,
+ratio 512, batch 16 × 64) for a short prefill and ``--steps`` environment steps after it, one
+evaluation of 5 episodes at the end, and attributes the time of each call to the innermost of:
+updates (``Agent.train_step``), acting (the policy's posterior and action), encoding observations
+(the frozen frame-averaged encoder), environment steps and resets (physics and rendering), replay
+(add, sample, chunk writes), logging, checkpoints and the evaluation; what no wrapper covers is
+"loop". Building the run (encoder, agent) comes before the loop and is reported apart.
+
+The shares for a full run follow from the per-step costs measured here with the default schedule
+(evaluation of 5 episodes every 10k env steps, a checkpoint every 10k, logs every 1k).
+"""
+from __future__ import annotations
+
+import contextlib
+import datetime
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import torch
+
+from dreamer import agent as agent_module
+from dreamer import replay as replay_module
+from dreamer import train
+from dreamer.provenance import code_version
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine, write_report  # noqa: E402
+
+PREFILL = 500  # env steps of random actions before the first update (the default is 5000)
+
+
+class Attribution:
+    """Exclusive time per category: a call's time minus that of the wrapped calls inside it."""
+
+    def __init__(self):
+        self.time, self.calls, self.stack = defaultdict(float), defaultdict(int), []
+
+    def wrap(self, owner, name: str, category: str):
+        original = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            self.stack.append(0.0)
+            try:
+                return original(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - start
+                inner = self.stack.pop()
+                self.time[category] += elapsed - inner
+                self.calls[category] += 1
+                if self.stack:
+                    self.stack[-1] += elapsed
+
+        setattr(owner, name, timed)
+        return original
+
+
+def main() -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", default="cartpole_swingup")
+    parser.add_argument("--steps", type=int, default=1000, help="env steps after the prefill")
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "train_profile.md")
+    args = parser.parse_args()
+
+    prof = Attribution()
+    import envs
+
+    made = []
+    original_make = envs.make
+
+    def make(*a, **k):  # the run's environments (not the encoder pretraining's): time steps and resets
+        env = original_make(*a, **k)
+        if not prof.stack:
+            prof.wrap(env, "step", "env"), prof.wrap(env, "reset", "env")
+        made.append(env)
+        return env
+
+    restore = []
+    for owner, name, category in [
+        (agent_module.Agent, "train_step", "update"), (train.Policy, "__call__", "act"),
+        (train.Setup, "observe", "encode"), (train.Setup, "__init__", "build"),
+        (replay_module.Replay, "add", "replay"), (replay_module.Replay, "sample", "replay"),
+        (replay_module.Replay, "checkpoint", "checkpoint"), (train.Logger, "write", "log"),
+        (torch, "save", "checkpoint"),
+    ]:
+        restore.append((owner, name, prof.wrap(owner, name, category)))
+    original_eval = train.evaluate_policy
+    train.evaluate_policy = lambda *a, **k: _timed_eval(prof, original_eval, *a, **k)
+    envs.make = make
+    try:
+        with tempfile.TemporaryDirectory() as logdir, contextlib.redirect_stdout(sys.stderr):
+            start = time.perf_counter()
+            result = train.train(train.parse([
+                f"task={args.task}", f"steps={PREFILL + args.steps}", f"prefill={PREFILL}",
+                "eval_every=100000000", "checkpoint_every=100000000", "log_every=1000", "progress=false",
+                f"logdir={logdir}/run"]))
+            wall = time.perf_counter() - start
+            precision = Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1]
+    finally:
+        envs.make = original_make
+        train.evaluate_policy = original_eval
+        for owner, name, original in restore:
+            setattr(owner, name, original)
+    import json
+
+    sitting = json.loads(precision)
+    loop = wall - prof.time["build"]
+    prof.time["loop"] = loop - sum(v for k, v in prof.time.items() if k not in ("build", "loop"))
+    updates, agent_steps = result["updates"], result["agent_steps"]
+    # a full 100k-env-step run at the defaults: per-step costs scaled to the default schedule
+    env_steps = 100_000
+    repeat = result["env_steps"] / max(agent_steps, 1)
+    per_update = prof.time["update"] / max(updates, 1)
+    full = {
+        "update": per_update * (env_steps - 5000) / repeat * 512 / (16 * 64),
+        "act": prof.time["act"] / max(prof.calls["act"], 1) * (env_steps - 5000) / repeat,
+        "encode (training steps)": prof.time["encode"] / agent_steps * env_steps / repeat,
+        "env (training steps)": prof.time["env"] / agent_steps * env_steps / repeat,
+        "replay": prof.time["replay"] / agent_steps * env_steps / repeat,
+        "log": prof.time["log"] / max(prof.calls["log"], 1) * env_steps / 1000,
+        "evaluation (10 × 5 episodes)": prof.time["evaluation"] * 10,
+        "checkpoint (10)": prof.time["checkpoint"] / max(prof.calls["checkpoint"] // 2, 1) * 10,
+        "loop": prof.time["loop"] / agent_steps * env_steps / repeat,
+    }
+    total = sum(full.values())
+    lines = [
+        f"# Where a training run's wall clock goes — {datetime.date.today().isoformat()}",
+        "",
+        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}; precision "
+        f"{sitting['precision']}; code {code_version()}. Command: `python benchmarks/train_profile.py --task {args.task} "
+        f"--steps {args.steps}` ({PREFILL} env steps of prefill, then {args.steps} at train ratio 512: "
+        f"{updates} updates, {agent_steps} agent steps, one evaluation of 5 episodes).",
+        "",
+        "| measured in this run | seconds | calls | per call |",
+        "|---|---|---|---|",
+        *[f"| {k} | {v:.1f} | {prof.calls[k] or ''} | {v / prof.calls[k] * 1e3:.1f} ms |" if prof.calls[k] else
+          f"| {k} | {v:.1f} | | |" for k, v in sorted(prof.time.items())],
+        "",
+        f"Projected onto a full run at the defaults (100k env steps, 5k prefill, ratio 512: "
+        f"{(env_steps - 5000) / repeat * 512 / 1024:.0f} updates):",
+        "",
+        "| part | hours | share |",
+        "|---|---|---|",
+        *[f"| {k} | {v / 3600:.2f} | {v / total:.1%} |" for k, v in full.items()],
+        f"| **total** | **{total / 3600:.2f}** | |",
+        "",
+        f"Non-update share: **{1 - full['update'] / total:.1%}** (target ≤ 10 %).",
+    ]
+    write_report("\n".join(lines) + "\n", args.out)
+    return 0
+
+
+def _timed_eval(prof: Attribution, evaluate, *args, **kwargs):
+    """The evaluation's time as one category (the encoder, env and policy calls inside it included)."""
+    before = {k: (prof.time[k], prof.calls[k]) for k in ("encode", "env", "act")}
+    start = time.perf_counter()
+    prof.stack.append(0.0)
+    try:
+        return evaluate(*args, **kwargs)
+    finally:
+        elapsed = time.perf_counter() - start
+        prof.stack.pop()
+        prof.time["evaluation"] += elapsed
+        for k, (t, n) in before.items():
+            prof.time[k], prof.calls[k] = t, n
+        prof.calls["evaluation"] += 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
