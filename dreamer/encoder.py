@@ -154,9 +154,16 @@ def cache_path(cfg: EncoderConfig, task: str) -> Path:
 
 
 def build_encoder(cfg: EncoderConfig, group: Group, task: str | None = None, log=None) -> FrozenEncoder:
-    """The frozen frame-averaged encoder for ``task`` under ``group`` (see the module docstring)."""
-    log = log or (lambda msg: print(msg, file=sys.stderr))
-    torch.manual_seed(cfg.seed)
+    """The frozen frame-averaged encoder for ``task`` under ``group`` (see the module docstring).
+
+    Its random draws (initial weights, pretraining) come from ``cfg.seed`` on a forked generator:
+    the caller's torch random stream — the run's seed — continues as if the encoder were not built."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        return _build_encoder(cfg, group, task, log or (lambda msg: print(msg, file=sys.stderr)))
+
+
+def _build_encoder(cfg: EncoderConfig, group: Group, task: str | None, log) -> FrozenEncoder:
     net = ResNet18()
     source = cfg.weights
     if cfg.weights in ("auto", "imagenet"):

@@ -2,7 +2,7 @@
 
 Every layer knows its ``rho_in`` and ``rho_out`` and satisfies f(ρ_in(g) x) = ρ_out(g) f(x).
 """
-from .expansion import BlockExpansion, Expandable, expand_once
+from .expansion import BlockExpansion, Expandable, expand_once, refresh
 from .frame_averaging import FrameAveraging
 from .gru import EquivariantGRUCell
 from .linear import EquivariantConv1x1, EquivariantLinear
@@ -15,6 +15,7 @@ __all__ = [
     "BlockExpansion",
     "Expandable",
     "expand_once",
+    "refresh",
     "EquivariantLinear",
     "EquivariantConv1x1",
     "PointwiseNonlinearity",

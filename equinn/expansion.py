@@ -10,7 +10,9 @@ once (one small matmul), and the blocks are placed back in the representation's 
 
 :class:`Expandable` is the base of every layer with expanded weights. It decides when to expand:
 - training: on every forward, so gradients reach the coefficients;
-- eval with no gradient needed: once, cached until a parameter changes (in place or replaced);
+- eval with no gradient needed: once, cached until a parameter changes — in place (its version
+  counter moves) or replaced. A write through ``p.data`` bypasses the version counter and is not
+  seen: call :func:`refresh` on the module after such edits;
 - inside ``with expand_once(model):``: once for the whole block, autograd graph kept, so a time
   loop (the RSSM, the GRU) reuses one expansion for all steps and backward still works.
 
@@ -161,6 +163,11 @@ class Expandable(nn.Module):
             return tensors
         return self.derived(("cast", dtype), tensors, lambda: tuple(None if t is None else t.to(dtype) for t in tensors))
 
+    def refresh(self) -> None:
+        """Forget the cached expansion and everything derived from it (see the module docstring)."""
+        self.__dict__.pop("_eval_cache", None)
+        self.__dict__.pop("_derived", None)
+
     def derived(self, key, source, compute):
         """``compute()``, memoised for as long as ``source`` (an expansion) is the current one."""
         memo = self.__dict__.setdefault("_derived", {})
@@ -179,6 +186,15 @@ def compute_dtype(x: torch.Tensor) -> torch.dtype:
         if x.dtype in (torch.float32, low):
             return low
     return x.dtype
+
+
+def refresh(module: nn.Module) -> nn.Module:
+    """Drop the eval-mode weight caches of every equivariant layer in ``module``, e.g. after
+    editing parameters through ``.data`` (which the caches cannot see)."""
+    for m in module.modules():
+        if isinstance(m, Expandable):
+            m.refresh()
+    return module
 
 
 @contextlib.contextmanager

@@ -6,6 +6,7 @@ from torch import nn
 
 from groups import Representation
 
+from .checks import check_features
 from .linear import EquivariantLinear
 
 
@@ -38,6 +39,8 @@ class EquivariantGRUCell(nn.Module):
         self.hidden_gates = EquivariantLinear(rho_hidden, gates, bias=bias)
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        check_features(self, x, self.rho_input)
+        check_features(self, h, self.rho_hidden)
         # The gates go through the layers' own forward, so that large batches of regular fields
         # take the character-basis product. The gating is ATen's gru_cell op for op — in place on
         # unsafe chunks, which keep separate version counters — so the dense path gives the

@@ -7,6 +7,7 @@ from torch import nn
 
 from groups import Representation
 
+from .checks import check_features
 from .expansion import BlockExpansion, Expandable, compute_dtype
 from .fourier import FourierProduct, takes_fourier
 
@@ -52,7 +53,7 @@ class EquivariantLinear(Expandable):
         return weight, bias
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        self._check_features(x.shape[-1] if x.dim() else 0)
+        check_features(self, x, self.rho_in)
         dtype = compute_dtype(x)
         exact = self.expanded()
         if self.fourier is not None and takes_fourier(self.fourier, exact[0], x, dtype):
@@ -64,10 +65,6 @@ class EquivariantLinear(Expandable):
             return self.fourier.apply(x.to(dtype), blocks, None if bias is None else bias.to(dtype))
         weight, bias = self.cast(exact, dtype)
         return F.linear(x, weight, bias)
-
-    def _check_features(self, n: int) -> None:
-        if n != self.rho_in.dim:
-            raise ValueError(f"{type(self).__name__} expects {self.rho_in.dim} input features ({self.rho_in}), got {n}")
 
     @torch.no_grad()
     def export(self) -> nn.Linear:
@@ -91,7 +88,7 @@ class EquivariantConv1x1(EquivariantLinear):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        self._check_features(x.shape[-3] if x.dim() >= 3 else 0)
+        check_features(self, x, self.rho_in, dim=-3)
         weight, bias = self.expanded(compute_dtype(x))
         return F.conv2d(x, weight[:, :, None, None], bias)
 

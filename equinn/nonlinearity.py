@@ -7,10 +7,7 @@ from torch import nn
 
 from groups import Representation
 
-
-def _check_representation(rho) -> None:
-    if not isinstance(rho, Representation):
-        raise TypeError(f"expected a groups.Representation, got {type(rho).__name__}")
+from .checks import check_features, check_representation
 
 
 class PointwiseNonlinearity(nn.Module):
@@ -22,7 +19,7 @@ class PointwiseNonlinearity(nn.Module):
 
     def __init__(self, rho: Representation, fn: nn.Module | None = None):
         super().__init__()
-        _check_representation(rho)
+        check_representation(rho)
         bad = sorted({c.name for c in rho.components if not c.is_permutation})
         if bad:
             raise ValueError(
@@ -33,6 +30,7 @@ class PointwiseNonlinearity(nn.Module):
         self.fn = fn if fn is not None else nn.SiLU()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        check_features(self, x, self.rho_in)
         return self.fn(x)
 
     def export(self) -> nn.Module:
@@ -48,7 +46,7 @@ class NormNonlinearity(nn.Module):
 
     def __init__(self, rho: Representation, bias_init: float = 0.0):
         super().__init__()
-        _check_representation(rho)
+        check_representation(rho)
         self.rho_in = self.rho_out = rho
         dims = np.array([c.dim for c in rho.components])
         self.field_dims = sorted(set(dims.tolist()))
@@ -63,6 +61,7 @@ class NormNonlinearity(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        check_features(self, x, self.rho_in)
         out = torch.empty_like(x)
         start = 0
         for d in self.field_dims:

@@ -17,13 +17,13 @@ from torch import nn
 from groups import Representation
 
 from .expansion import BlockExpansion, Expandable
-from .nonlinearity import _check_representation
+from .checks import check_features, check_representation
 
 
 class EquivariantLayerNorm(Expandable):
     def __init__(self, rho: Representation, eps: float = 1e-5, affine: bool = True):
         super().__init__()
-        _check_representation(rho)
+        check_representation(rho)
         self.rho_in = self.rho_out = rho
         self.eps = eps
         self.centered = np.concatenate([np.full(c.dim, c.is_permutation) for c in rho.components])
@@ -43,6 +43,7 @@ class EquivariantLayerNorm(Expandable):
         return self.gain[self.field_of], self.bias_expansion(self.bias_coefficients)[:, 0]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        check_features(self, x, self.rho_in)
         weight, bias = self.expanded() if self.gain is not None else (None, None)
         d = self.rho_in.dim
         if self.all_permutation:

@@ -7,7 +7,7 @@ from torch import nn
 
 from groups import Representation, intertwiner_basis
 
-from .nonlinearity import _check_representation
+from .checks import check_features, check_representation
 
 
 class GroupPooling(nn.Module):
@@ -18,7 +18,7 @@ class GroupPooling(nn.Module):
 
     def __init__(self, rho: Representation, reduce: str = "max"):
         super().__init__()
-        _check_representation(rho)
+        check_representation(rho)
         regular = rho.group.regular
         bad = sorted({c.name for c in rho.components if c != regular})
         if bad:
@@ -30,6 +30,7 @@ class GroupPooling(nn.Module):
         self.reduce = reduce
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        check_features(self, x, self.rho_in)
         fields = x.unflatten(-1, (len(self.rho_in.components), self.rho_in.group.order))
         return fields.amax(-1) if self.reduce == "max" else fields.mean(-1)
 
@@ -43,7 +44,7 @@ class InvariantProjection(nn.Module):
 
     def __init__(self, rho: Representation):
         super().__init__()
-        _check_representation(rho)
+        check_representation(rho)
         basis = intertwiner_basis(rho.group.trivial, rho)[:, :, 0]  # (m, d), orthogonal rows
         if len(basis) == 0:
             raise ValueError(f"{rho} has no invariant subspace: the projection would be empty")
@@ -54,6 +55,7 @@ class InvariantProjection(nn.Module):
         self._cast: dict = {}
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        check_features(self, x, self.rho_in)
         key = (x.device, x.dtype)
         if key not in self._cast:
             self._cast[key] = self._basis64.to(device=x.device, dtype=x.dtype)

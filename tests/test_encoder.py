@@ -132,3 +132,20 @@ def test_pretrain_cli_rejects_bad_input(capsys):
     assert "unknown key 'epochs'" in capsys.readouterr().err
     assert main(["task=nope"]) == 2
     assert "valid tasks:" in capsys.readouterr().err
+
+
+def test_building_the_encoder_leaves_the_run_seed_stream_alone():
+    """The encoder draws from its own seed on a forked generator: runs of different seeds keep
+    different noise afterwards (exploration, posterior and imagination samples), the same seed the
+    same noise, and the encoder itself depends only on encoder.seed."""
+    from dreamer import make_agent
+
+    draws, weights = [], []
+    for seed in (0, 1, 0):
+        torch.manual_seed(seed)
+        make_agent("cartpole_swingup", "equidreamer")
+        encoder = build_encoder(EncoderConfig(weights="random"), D(1))
+        draws.append(torch.randn(8))
+        weights.append(next(encoder.parameters()).detach().clone())
+    assert not torch.equal(draws[0], draws[1]) and torch.equal(draws[0], draws[2])
+    assert torch.equal(weights[0], weights[1])

@@ -106,3 +106,43 @@ def test_bad_construction_names_the_problem():
         InvariantProjection(C(4).standard)
     with pytest.raises(TypeError, match="groups.Representation"):
         EquivariantLayerNorm(32)
+
+
+def _layers_of(G):
+    from equinn import (EquivariantConv1x1, EquivariantGRUCell, EquivariantLayerNorm, EquivariantLinear,
+                        EquivariantMLP, GroupPooling, InvariantProjection, NormNonlinearity, PointwiseNonlinearity)
+
+    rho = G.regular * 2 + G.trivial
+    return {
+        "EquivariantLinear": (EquivariantLinear(rho, rho), (-1,)),
+        "EquivariantConv1x1": (EquivariantConv1x1(rho, rho), (-3,)),
+        "EquivariantLayerNorm": (EquivariantLayerNorm(rho), (-1,)),
+        "PointwiseNonlinearity": (PointwiseNonlinearity(rho), (-1,)),
+        "NormNonlinearity": (NormNonlinearity(rho + G.standard), (-1,)),
+        "GroupPooling": (GroupPooling(G.regular * 2), (-1,)),
+        "InvariantProjection": (InvariantProjection(rho), (-1,)),
+        "EquivariantMLP": (EquivariantMLP(rho, rho, G.regular * 2), (-1,)),
+        "EquivariantGRUCell": (EquivariantGRUCell(rho, rho), (-1,)),
+    }
+
+
+@pytest.mark.parametrize("name", list(_layers_of(D(3))))
+@pytest.mark.parametrize("delta", [-1, 2])
+def test_every_layer_refuses_a_wrong_width_naming_both(name, delta):
+    """A last (or channel) dimension other than the representation's is refused with one line
+    naming the expected and the given size — never uninitialised or silently broadcast output."""
+    layer, (dim,) = _layers_of(D(3))[name]
+    rho = layer.rho_input if name == "EquivariantGRUCell" else layer.rho_in
+    shape = [2, rho.dim + delta] if dim == -1 else [2, rho.dim + delta, 3, 3]
+    x = torch.randn(*shape)
+    args = (x, torch.randn(2, layer.rho_hidden.dim)) if name == "EquivariantGRUCell" else (x,)
+    with pytest.raises(ValueError, match=rf"expects {rho.dim} input features .*got {rho.dim + delta}$"):
+        layer(*args)
+
+
+def test_norm_nonlinearity_with_extra_columns_is_refused():
+    """A 3-dimensional representation given 5 columns used to return uninitialised columns 3–4."""
+    from equinn import NormNonlinearity
+
+    with pytest.raises(ValueError, match="expects 3 input features"):
+        NormNonlinearity(D(3).standard + D(3).trivial)(torch.randn(2, 5))

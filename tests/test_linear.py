@@ -255,3 +255,18 @@ def test_expand_once_in_eval_takes_the_eval_cache():
         with expand_once(layer):
             layer(x)
         assert expand.call_count == 2
+
+
+def test_edits_through_data_are_seen_after_refresh():
+    """The eval cache keys on each parameter's version counter, which ``.data`` bypasses: such an
+    edit is invisible until ``equinn.refresh(module)``, as the docs say."""
+    from equinn import refresh
+
+    layer = EquivariantLinear(D(2).regular * 2, D(2).regular * 2).eval()
+    x = torch.randn(3, 8)
+    with torch.no_grad():
+        y = layer(x)
+        layer.coefficients.data.mul_(2)
+        assert torch.equal(layer(x), y)  # stale, as documented
+        refresh(layer)
+        torch.testing.assert_close(layer(x), 2 * y)
