@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import json
 import sys
 import tempfile
 import time
@@ -105,15 +106,12 @@ def main() -> int:
                 "eval_every=100000000", "checkpoint_every=100000000", "log_every=1000", "progress=false",
                 f"logdir={logdir}/run"]))
             wall = time.perf_counter() - start
-            precision = Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1]
+            sitting = json.loads(Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1])
     finally:
         envs.make = original_make
         train.evaluate_policy = original_eval
         for owner, name, original in restore:
             setattr(owner, name, original)
-    import json
-
-    sitting = json.loads(precision)
     loop = wall - prof.time["build"]
     prof.time["loop"] = loop - sum(v for k, v in prof.time.items() if k not in ("build", "loop"))
     updates, agent_steps = result["updates"], result["agent_steps"]

@@ -18,6 +18,13 @@ compares them to 1e-12 in float64, gradients included).
 """
 from __future__ import annotations
 
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
 import numpy as np
 import torch
 
@@ -166,9 +173,6 @@ def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, de
     """Time both products of this layer on random rows, alternating, median of 5; the Fourier one is
     taken only where it is faster by 5 %. For training (``backward``) the time includes the backward
     pass and computing the blocks from the dense weight, which a training forward does each time."""
-    import statistics
-    import time
-
     def timer(f):
         def run():
             if device.type == "cuda":
@@ -182,7 +186,10 @@ def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, de
             return time.perf_counter() - start
         return run
 
-    with torch.autocast(device.type, enabled=False), torch.set_grad_enabled(backward):
+    # a forked generator: a run measuring here draws the same training noise as one that reads the cache
+    devices = [device] if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices), torch.autocast(device.type, enabled=False), \
+            torch.set_grad_enabled(backward):
         x = torch.randn(rows, weight.shape[1], device=device, dtype=dtype, requires_grad=backward)
         w = weight.clone().requires_grad_(backward)
         with torch.no_grad():
@@ -204,15 +211,10 @@ class _Choices:
 
     @staticmethod
     def _path():
-        import os
-        from pathlib import Path
-
         return Path(os.environ.get("EQUINN_CACHE", Path.home() / ".cache" / "equinn")) / "block_product.json"
 
     @staticmethod
     def _machine() -> str:
-        import platform
-
         cpu = platform.processor() or "cpu"
         try:
             with open("/proc/cpuinfo") as f:
@@ -222,8 +224,6 @@ class _Choices:
         return f"{cpu}|threads={torch.get_num_threads()}|torch {torch.__version__}"
 
     def _load(self) -> dict:
-        import json
-
         try:
             stored = json.loads(self._path().read_text())
         except (OSError, ValueError):
@@ -231,18 +231,12 @@ class _Choices:
         return stored if isinstance(stored, dict) else {}
 
     def get(self, key: tuple, measure) -> bool:
-        import json
-        import os
-
         signature, rows, dtype, device, backward = key
         name = f"{signature}|rows={rows}|{str(dtype).removeprefix('torch.')}|{device}|{'train' if backward else 'forward'}"
         self.known[key] = self._lookup(name, measure)
         return self.known[key]
 
     def _lookup(self, key: str, measure) -> bool:
-        import json
-        import os
-
         machine = self._machine()
         if self._memory is None:
             self._memory = {k: v for k, v in self._load().get(machine, {}).items() if isinstance(v, bool)}

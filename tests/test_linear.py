@@ -221,10 +221,12 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     layer = EquivariantLinear(D(2).regular * 8, D(2).regular * 8)
     verdicts = iter([True, False])
     measured = []
+    original_measure = fourier._measure
     monkeypatch.setattr(fourier, "_measure", lambda *a: measured.append(a[2:]) or next(verdicts))
     calls = []
     original = fourier.FourierProduct.apply
     monkeypatch.setattr(fourier.FourierProduct, "apply", lambda *a: calls.append(1) or original(*a))
+    state = torch.get_rng_state()
     layer(torch.randn(600, 32))  # 512 rows' bucket, training: measured faster → Fourier
     layer(torch.randn(700, 32))  # same bucket: no second measurement
     with torch.no_grad():
@@ -239,6 +241,14 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     monkeypatch.setattr(fourier, "_measure", lambda *a: pytest.fail("measured again"))
     layer(torch.randn(600, 32))
     assert len(calls) == 3
+    monkeypatch.setattr(fourier, "_choices", fourier._Choices())  # a real measurement draws from a
+    monkeypatch.setattr(fourier, "_measure", original_measure)     # forked generator: the same stream
+    monkeypatch.setenv("EQUINN_CACHE", str(tmp_path / "fresh"))    # as a run that reads the choice
+    torch.set_rng_state(state)
+    a = layer(torch.randn(600, 32)) + torch.randn(1)
+    torch.set_rng_state(state)
+    b = layer(torch.randn(600, 32)) + torch.randn(1)
+    assert torch.equal(a, b)
 
 
 def test_expand_once_in_eval_takes_the_eval_cache():
