@@ -9,8 +9,7 @@
 - Returns R_t = r_{t+1} + γ c_{t+1} ((1 − λ) v_slow(s_{t+1}) + λ R_{t+1}), R_H = v_slow(s_H) (eq. 1).
 - Actor loss (eq. 2, DreamerV3): −E[w_t (log π(a_t|s_t) sg((R_t − v_slow(s_t)) / max(1, S)) + η H[π(s_t)])]
   with S the EMA of the 5–95 % range of returns and w_t the cumulative predicted discount.
-  Gradients reach the actor through log π (REINFORCE), so the rollout itself needs no graph: π is
-  evaluated again, with its graph, on all imagined states at once.
+  Gradients reach the actor through log π (REINFORCE), so the rollout itself needs no backward.
   The dynamics see the sample clipped to [−1, 1], as the environment executes it (and the replay
   stores it); clipping per coordinate commutes with the signed-permutation ρ_a.
 """
@@ -100,13 +99,15 @@ class ActorCritic(nn.Module):
         Updates the return-scale EMA as a side effect.
         """
         c = self.cfg
-        samples = []
+        means, stds, samples = [], [], []
 
         def policy(feat):
-            mean, std = self.actor(feat)
-            t = len(samples)
+            with torch.enable_grad():  # the actor keeps its graph (reused for log π), the dynamics do not
+                mean, std = self.actor(feat)
+            means.append(mean), stds.append(std)
+            t = len(means) - 1
             eps = torch.randn_like(mean) if noise is None else noise["action"][t]
-            samples.append(mean + std * eps)
+            samples.append((mean + std * eps).detach())
             # The dynamics get the action the environment would execute: the replay only holds actions
             # in [−1, 1], so an unclipped sample would be an extrapolation the actor could exploit.
             return samples[-1].clamp(-1, 1)
@@ -125,10 +126,7 @@ class ActorCritic(nn.Module):
                                                                                 device=returns.device))
             self.return_scale.lerp_((high - low).to(self.return_scale), 1 - c.return_decay)
             advantage = (returns - value[:-1]) / self.return_scale.clamp(min=1.0)
-        # π at the imagined states once more, as one batch with its graph (for log π): the same values
-        # the rollout sampled from, at a fraction of the autograd bookkeeping of 15 steps
-        mean, std = self.actor(feat[:-1])
-        actions = torch.stack(samples)
+        mean, std, actions = torch.stack(means), torch.stack(stds), torch.stack(samples)
         logp = gaussian_log_prob(actions, mean, std)
         entropy = gaussian_entropy(std)
         actor_loss = -(weight * (logp * advantage + c.entropy * entropy)).mean()
