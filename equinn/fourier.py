@@ -150,13 +150,14 @@ def set_block_product(mode: str) -> str:
     return previous
 
 
-def takes_fourier(product: FourierProduct, weight: torch.Tensor, x: torch.Tensor, dtype: torch.dtype) -> bool:
-    """Whether a layer with this ``product`` runs ``x`` (in ``dtype``) block-diagonally."""
+def takes_fourier(layer, weight: torch.Tensor, x: torch.Tensor, dtype: torch.dtype) -> bool:
+    """Whether ``layer`` (with a ``fourier`` product) runs ``x`` (in ``dtype``) block-diagonally."""
     rows = x.numel() // max(x.shape[-1], 1)
     if _mode == "never" or rows < MIN_ROWS:
         return False
     if _mode == "always":
         return True
+    product = layer.fourier
     backward = torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad)
     bucket = min(1 << (rows.bit_length() - 1), MEASURE_ROWS)
     key = (product.signature, bucket, dtype, x.device.type, backward)

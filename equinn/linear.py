@@ -35,8 +35,15 @@ class EquivariantLinear(Expandable):
         n_bias = self.bias_expansion.n_coefficients if bias else 0
         self.bias_coefficients = nn.Parameter(torch.zeros(n_bias)) if n_bias else None
         self.gain = gain
-        self.fourier = FourierProduct(rho_in, rho_out) if FourierProduct.applies(rho_in, rho_out) else None
+        self._fourier_applies = FourierProduct.applies(rho_in, rho_out)
         self.reset_parameters()
+
+    @property
+    def fourier(self) -> FourierProduct | None:
+        """The Fourier-basis form of this layer's map, built on first use; None where there is none."""
+        if self._fourier_applies and "_fourier" not in self.__dict__:
+            self.__dict__["_fourier"] = FourierProduct(self.rho_in, self.rho_out)
+        return self.__dict__.get("_fourier")
 
     def reset_parameters(self) -> None:
         std = torch.as_tensor(self.weight_expansion.init_std, dtype=self.coefficients.dtype)
@@ -56,7 +63,7 @@ class EquivariantLinear(Expandable):
         check_features(self, x, self.rho_in)
         dtype = compute_dtype(x)
         exact = self.expanded()
-        if self.fourier is not None and takes_fourier(self.fourier, exact[0], x, dtype):
+        if self._fourier_applies and takes_fourier(self, exact[0], x, dtype):
             # blocks from the exact expansion, then cast: once per expansion (so once per
             # sequence under expand_once, and once while the eval cache holds)
             blocks = self.derived(("fourier", dtype), exact,

@@ -77,7 +77,7 @@ def _orbit_basis(rho_in: Representation, rho_out: Representation) -> np.ndarray:
     pair = (p_out[:, :, None] * d_in + p_in[:, None, :]).reshape(order, -1)  # (|G|, d_out·d_in)
     sign = (s_out[:, :, None] * s_in[:, None, :]).reshape(order, -1)
     label = pair.min(axis=0)  # smallest index in each orbit (the orbit of the identity row is itself)
-    reps = np.unique(label)
+    reps = np.flatnonzero(np.bincount(label, minlength=d_out * d_in))  # np.unique, without importing numpy.ma
     rows = np.repeat(np.arange(len(reps))[None, :], order, axis=0)
     acc = np.zeros((len(reps), d_out * d_in))
     np.add.at(acc, (rows, pair[:, reps]), sign[:, reps])
