@@ -70,6 +70,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="cartpole_swingup")
     parser.add_argument("--steps", type=int, default=1000, help="env steps after the prefill")
+    parser.add_argument("--precision", default=None, help="train's precision (default: train's default)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "train_profile.md")
     args = parser.parse_args()
 
@@ -104,7 +105,7 @@ def main() -> int:
             result = train.train(train.parse([
                 f"task={args.task}", f"steps={PREFILL + args.steps}", f"prefill={PREFILL}",
                 "eval_every=100000000", "checkpoint_every=100000000", "log_every=1000", "progress=false",
-                f"logdir={logdir}/run"]))
+                f"logdir={logdir}/run", *([f"precision={args.precision}"] if args.precision else [])]))
             wall = time.perf_counter() - start
             sitting = json.loads(Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1])
     finally:
@@ -136,7 +137,7 @@ def main() -> int:
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}; precision "
         f"{sitting['precision']}; code {code_version()}. Command: `python benchmarks/train_profile.py --task {args.task} "
-        f"--steps {args.steps}` ({PREFILL} env steps of prefill, then {args.steps} at train ratio 512: "
+        f"--steps {args.steps}{f' --precision {args.precision}' if args.precision else ''}` ({PREFILL} env steps of prefill, then {args.steps} at train ratio 512: "
         f"{updates} updates, {agent_steps} agent steps, one evaluation of 5 episodes).",
         "",
         "| measured in this run | seconds | calls | per call |",

@@ -62,7 +62,9 @@ class TrainConfig:
     log_every: int = 1_000          # environment steps
     logdir: str = ""                # default runs/<task>-<agent>-<seed>
     device: str = "auto"            # auto: cuda when available, else cpu
-    precision: str = "auto"         # auto | float32 | bfloat16 (auto: bf16 where the device multiplies in it)
+    # float32 | bfloat16 | auto (bf16 where the device multiplies natively in it). float32 stays the
+    # default until a learning A/B shows that bf16 learns as float32 does.
+    precision: str = "float32"
     threads: int = 2                # CPU threads for torch
     progress: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
