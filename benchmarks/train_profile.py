@@ -39,15 +39,17 @@ PREFILL = 500  # env steps of random actions before the first update (the defaul
 
 
 class Attribution:
-    """Exclusive time per category: a call's time minus that of the wrapped calls inside it."""
+    """Exclusive time per category: a call's time minus that of the wrapped calls inside it; a
+    ``whole`` category (the evaluation) takes all of its time, the wrapped calls inside included."""
 
     def __init__(self):
         self.time, self.calls, self.stack = defaultdict(float), defaultdict(int), []
 
-    def wrap(self, owner, name: str, category: str):
+    def wrap(self, owner, name: str, category: str, whole: bool = False):
         original = getattr(owner, name)
 
         def timed(*args, **kwargs):
+            before = (dict(self.time), dict(self.calls)) if whole else None
             start = time.perf_counter()
             self.stack.append(0.0)
             try:
@@ -55,6 +57,10 @@ class Attribution:
             finally:
                 elapsed = time.perf_counter() - start
                 inner = self.stack.pop()
+                if whole:
+                    self.time.clear(), self.calls.clear()
+                    self.time.update(before[0]), self.calls.update(before[1])
+                    inner = 0.0
                 self.time[category] += elapsed - inner
                 self.calls[category] += 1
                 if self.stack:
@@ -96,8 +102,7 @@ def main() -> int:
         (torch, "save", "checkpoint"),
     ]:
         restore.append((owner, name, prof.wrap(owner, name, category)))
-    original_eval = train.evaluate_policy
-    train.evaluate_policy = lambda *a, **k: _timed_eval(prof, original_eval, *a, **k)
+    restore.append((train, "evaluate_policy", prof.wrap(train, "evaluate_policy", "evaluation", whole=True)))
     envs.make = make
     try:
         with tempfile.TemporaryDirectory() as logdir, contextlib.redirect_stdout(sys.stderr):
@@ -110,7 +115,6 @@ def main() -> int:
             sitting = json.loads(Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1])
     finally:
         envs.make = original_make
-        train.evaluate_policy = original_eval
         for owner, name, original in restore:
             setattr(owner, name, original)
     loop = wall - prof.time["build"]
@@ -157,22 +161,6 @@ def main() -> int:
     ]
     write_report("\n".join(lines) + "\n", args.out)
     return 0
-
-
-def _timed_eval(prof: Attribution, evaluate, *args, **kwargs):
-    """The evaluation's time as one category (the encoder, env and policy calls inside it included)."""
-    before = {k: (prof.time[k], prof.calls[k]) for k in ("encode", "env", "act")}
-    start = time.perf_counter()
-    prof.stack.append(0.0)
-    try:
-        return evaluate(*args, **kwargs)
-    finally:
-        elapsed = time.perf_counter() - start
-        prof.stack.pop()
-        prof.time["evaluation"] += elapsed
-        for k, (t, n) in before.items():
-            prof.time[k], prof.calls[k] = t, n
-        prof.calls["evaluation"] += 1
 
 
 if __name__ == "__main__":

@@ -188,6 +188,9 @@ def test_total_loss_is_invariant(name, product, precision, block_product):
         moved = losses(_transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise)
         for key, (value, scale) in ref.items():
             _close(moved[key][0], value, f"{key} loss, g={g}", rtol, scale)
+        # and the three together, as before: no loss may be further off than the vector bound allows
+        _close(torch.stack([v for v, _ in moved.values()]), torch.stack([v for v, _ in ref.values()]),
+               f"[world model, actor, critic] loss, g={g}", rtol)
 
 
 @pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
