@@ -4,14 +4,22 @@
   value per action field (a standard field's two coordinates share it), so π(g·s) = g·π(s).
   tanh acts per coordinate, which commutes with ρ_a(g) only for signed permutations — the action
   representations of every task here (D_1, D_2, C_4); others are refused.
-- Critic v(s): invariant, a two-hot distribution over symlog bins (DreamerV3); a slow copy
-  (Polyak averaging, table 2) provides the values inside the TD(λ) returns.
-- Returns R_t = r_{t+1} + γ c_{t+1} ((1 − λ) v_slow(s_{t+1}) + λ R_{t+1}), R_H = v_slow(s_H) (eq. 1).
-- Actor loss (eq. 2, DreamerV3): −E[w_t (log π(a_t|s_t) sg((R_t − v_slow(s_t)) / max(1, S)) + η H[π(s_t)])]
-  with S the EMA of the 5–95 % range of returns and w_t the cumulative predicted discount.
-  Gradients reach the actor through log π (REINFORCE), so the rollout itself needs no backward.
+- Critic v(s): invariant, a two-hot distribution over symlog bins (DreamerV3), with a slow copy
+  v_slow (Polyak averaging). ``critic_target`` says which one gives the values v̄ of the returns and
+  the baseline: the slow copy (table 2) or the online critic (DreamerV3).
+- Returns R_t = r_{t+1} + γ c_{t+1} ((1 − λ) v̄(s_{t+1}) + λ R_{t+1}), R_H = v̄(s_H) (eq. 1).
+- Critic loss: −E[w_t log p_v(sg(R_t) | s_t)] − slowreg · E[w_t log p_v(sg(v_slow(s_t)) | s_t)]
+  (DreamerV3's regulariser towards the slow copy) + repval · the same NLL on *replayed* posterior
+  states, towards λ-returns of the real rewards bootstrapped by each state's imagined R_0 (2024).
+- Actor loss (eq. 2, DreamerV3): −E[w_t (J_t + η H[π(s_t)])], A_t = (R_t − v̄(s_t)) / max(1, S), with
+  S the EMA of the 5–95 % range of returns and w_t the cumulative predicted discount;
+  J_t = log π(a_t|s_t) sg(A_t) with ``actor_grad=reinforce`` (no backward through the rollout), or
+  J_t = A_t with ``actor_grad=backprop``, the gradient reaching the actor through the sampled
+  actions, the dynamics, the reward and continue heads and the critic (the actor reads sg(s_t)).
+  Either way only the actor's weights take the actor loss's gradient.
   The dynamics see the sample clipped to [−1, 1], as the environment executes it (and the replay
-  stores it); clipping per coordinate commutes with the signed-permutation ρ_a.
+  stores it); clipping per coordinate commutes with the signed-permutation ρ_a. For the backprop
+  gradient the clip passes the gradient scaled by 1 / max(1, |a|), as DreamerV3's action clip.
 """
 from __future__ import annotations
 
@@ -69,12 +77,36 @@ class Critic(nn.Module):
         return TwoHot(self.net(feat))
 
 
-def lambda_returns(reward, cont, value, gamma: float, lam: float) -> torch.Tensor:
-    """TD(λ) returns R_0 … R_{H-1} from r, c, v over states s_0 … s_H (eq. 1); r_0, c_0 unused."""
+def lambda_returns(reward, cont, value, gamma: float, lam: float, restart=None) -> torch.Tensor:
+    """TD(λ) returns R_0 … R_{T-2} from r, c, v over states s_0 … s_{T-1} (eq. 1); r_0, c_0 unused.
+
+    R_t = r_{t+1} + γ c_{t+1} ((1 − λ) v_{t+1} + λ R_{t+1}), bootstrapped with R_{T-1} = v_{T-1}.
+    Where ``restart[t+1]`` is set, s_{t+1} begins a new episode (a replayed sequence), no step
+    leads there from s_t, and R_t = v_t."""
     returns = [value[-1]]
     for t in reversed(range(len(value) - 1)):
-        returns.append(reward[t + 1] + gamma * cont[t + 1] * ((1 - lam) * value[t + 1] + lam * returns[-1]))
+        step = reward[t + 1] + gamma * cont[t + 1] * ((1 - lam) * value[t + 1] + lam * returns[-1])
+        returns.append(step if restart is None else torch.where(restart[t + 1].bool(), value[t], step))
     return torch.stack(returns[::-1][:-1])
+
+
+def actor_loss(logp, advantage, entropy, weight, eta: float, backprop: bool) -> torch.Tensor:
+    """−E[w_t (J_t + η H_t)] (eq. 2): J_t = log π(a_t|s_t) sg(A_t) (REINFORCE) or A_t itself (backprop)."""
+    objective = advantage if backprop else logp * advantage.detach()
+    return -(weight * (objective + eta * entropy)).mean()
+
+
+def return_range(returns: torch.Tensor) -> torch.Tensor:
+    """The 5–95 % percentile range of the returns, whose EMA is the scale S of the advantages."""
+    q = torch.tensor([0.05, 0.95], dtype=torch.float32, device=returns.device)
+    low, high = torch.quantile(returns.detach().flatten().float(), q)
+    return high - low
+
+
+def clip_action(action: torch.Tensor) -> torch.Tensor:
+    """``action`` clamped to [−1, 1] (exactly), with gradient 1 / max(1, |a|) per coordinate."""
+    scale = 1 / action.detach().abs().clamp(min=1)
+    return action.detach().clamp(-1, 1) + scale * (action - action.detach())
 
 
 class ActorCritic(nn.Module):
@@ -92,49 +124,79 @@ class ActorCritic(nn.Module):
         for slow, online in zip(self.slow_critic.parameters(), self.critic.parameters()):
             slow.lerp_(online, 1 - tau)
 
-    def loss(self, world_model, start: State, noise: dict | None = None) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    def loss(self, world_model, start: State, noise: dict | None = None,
+             replay: dict | None = None) -> tuple[torch.Tensor, torch.Tensor, dict]:
         """Actor and critic losses from imagination of ``cfg.horizon`` steps out of every state in ``start``.
 
         ``noise`` (optional, for exact tests) holds "latent" (H, N, ρ_z.dim) and "action" (H, N, ρ_a.dim).
+        ``replay`` (needed when ``cfg.repval`` > 0) holds the replayed sequences that ``start`` is the
+        flattened (T, B) posterior of: "feat" (T, B, F), "reward", "cont" and "is_first" (T, B).
         Updates the return-scale EMA as a side effect.
         """
         c = self.cfg
-        means, stds, samples = [], [], []
+        backprop = c.actor_grad == "backprop"
+        means, stds, eps, samples = [], [], [], []
 
         def policy(feat):
-            with torch.enable_grad():  # the actor keeps its graph (reused for log π), the dynamics do not
-                mean, std = self.actor(feat)
-            means.append(mean), stds.append(std)
-            t = len(means) - 1
-            eps = torch.randn_like(mean) if noise is None else noise["action"][t]
-            samples.append((mean + std * eps).detach())
-            # The dynamics get the action the environment would execute: the replay only holds actions
-            # in [−1, 1], so an unclipped sample would be an extrapolation the actor could exploit.
-            return samples[-1].clamp(-1, 1)
+            with torch.enable_grad():  # the actor keeps its graph (reused for log π)
+                mean, std = self.actor(feat.detach())
+            t = len(means)
+            e = torch.randn_like(mean) if noise is None else noise["action"][t]
+            sample = mean + std * e
+            means.append(mean), stds.append(std), eps.append(e), samples.append(sample.detach())
+            return clip_action(sample if backprop else sample.detach())
 
-        with torch.no_grad(), expand_once(self.actor):
-            traj, _ = world_model.rssm.imagine(start.detach(), policy, c.horizon,
-                                               None if noise is None else noise["latent"])
-        feat = traj.feat.detach()  # (H+1, N, F)
-        with torch.no_grad():
+        target_critic = self.critic if c.critic_target == "online" else self.slow_critic
+        with torch.set_grad_enabled(backprop):
+            with expand_once(self.actor):
+                traj, _ = world_model.rssm.imagine(start.detach(), policy, c.horizon,
+                                                   None if noise is None else noise["latent"])
+            feat = traj.feat  # (H+1, N, F)
             reward = world_model.reward(feat)
             cont = world_model.cont(feat)
-            value = self.slow_critic(feat).mean
+            value = target_critic(feat).mean
             returns = lambda_returns(reward, cont, value, c.gamma, c.lam)  # (H, N)
+        with torch.no_grad():
             weight = torch.cumprod(torch.cat([torch.ones_like(cont[:1]), c.gamma * cont[1:-1]]), 0)
-            low, high = torch.quantile(returns.flatten().float(), torch.tensor([0.05, 0.95], dtype=torch.float32,
-                                                                                device=returns.device))
-            self.return_scale.lerp_((high - low).to(self.return_scale), 1 - c.return_decay)
-            advantage = (returns - value[:-1]) / self.return_scale.clamp(min=1.0)
+            self.return_scale.lerp_(return_range(returns).to(self.return_scale), 1 - c.return_decay)
+        advantage = (returns - value[:-1]) / self.return_scale.clamp(min=1.0)
         mean, std, actions = torch.stack(means), torch.stack(stds), torch.stack(samples)
         logp = gaussian_log_prob(actions, mean, std)
         entropy = gaussian_entropy(std)
-        actor_loss = -(weight * (logp * advantage + c.entropy * entropy)).mean()
-        critic_loss = -(weight * self.critic(feat[:-1]).log_prob(returns)).mean()
-        metrics = {
-            "loss/actor": actor_loss.detach(), "loss/critic": critic_loss.detach(),
+        loss_actor = actor_loss(logp, advantage, entropy, weight, c.entropy, backprop)
+
+        feat, returns = feat.detach(), returns.detach()
+        critic = self.critic(feat[:-1])
+        critic_loss = -(weight * critic.log_prob(returns)).mean()
+        metrics = {}
+        if c.slowreg:
+            with torch.no_grad():
+                slow = self.slow_critic(feat[:-1]).mean
+            critic_loss = critic_loss - c.slowreg * (weight * critic.log_prob(slow)).mean()
+        if c.repval:
+            if replay is None:
+                raise ValueError("repval needs the replayed sequences (replay=…)")
+            T, B = replay["reward"].shape
+            boot = returns[0].reshape(T, B)  # the imagined λ-return out of each replayed state
+            restart = replay["is_first"]
+            replay_returns = lambda_returns(replay["reward"], replay["cont"], boot, c.gamma, c.lam, restart)
+            real = 1.0 - restart[1:].float()  # a real step leads from s_t to s_{t+1}
+            nll = -self.critic(replay["feat"][:-1].detach()).log_prob(replay_returns)
+            repval = (real * nll).sum() / real.sum().clamp(min=1.0)
+            critic_loss = critic_loss + c.repval * repval
+            metrics["loss/repval"] = repval.detach()
+
+        with torch.no_grad():
+            e, d = torch.stack(eps), advantage.detach()
+            # the REINFORCE gradient on log σ is E[A (ε² − 1)]: its sign says whether σ grows or shrinks
+            std_drive = (weight * d * (e.pow(2) - 1).mean(-1)).mean()
+            gap = (returns - value[:-1].detach()).mean()
+        metrics.update({
+            "loss/actor": loss_actor.detach(), "loss/critic": critic_loss.detach(),
             "return": returns.mean(), "return_scale": self.return_scale.clone(), "entropy": entropy.mean().detach(),
-            "imag_reward": reward[1:].mean(), "advantage_abs": advantage.abs().mean(),
-            "logp_abs": logp.detach().abs().mean(),
-        }
-        return actor_loss, critic_loss, metrics
+            "imag_reward": reward[1:].detach().mean(), "advantage_abs": advantage.detach().abs().mean(),
+            "logp_abs": logp.detach().abs().mean(), "actor/std_mean": std.detach().mean(),
+            "actor/std_min": std.detach().min(), "actor/std_drive": std_drive, "critic/return_gap": gap,
+            "critic/value": value[:-1].detach().mean(),
+        })
+        return loss_actor, critic_loss, metrics

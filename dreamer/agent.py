@@ -52,9 +52,9 @@ class Agent(nn.Module):
             self.world_model = WorldModel(G, rho_action, "embedding", cfg, rho_embed=G.regular * embed_fields,
                                           vectors=vectors)
         self.actor_critic = ActorCritic(self.world_model.rho_feat, rho_action, self.world_model.rho_hidden, cfg)
-        self.model_opt = torch.optim.Adam(self.world_model.parameters(), lr=cfg.model_lr)
-        self.actor_opt = torch.optim.Adam(self.actor_critic.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.actor_critic.critic.parameters(), lr=cfg.critic_lr)
+        self.model_opt = torch.optim.Adam(self.world_model.parameters(), lr=cfg.model_lr, eps=cfg.model_eps)
+        self.actor_opt = torch.optim.Adam(self.actor_critic.actor.parameters(), lr=cfg.actor_lr, eps=cfg.ac_eps)
+        self.critic_opt = torch.optim.Adam(self.actor_critic.critic.parameters(), lr=cfg.critic_lr, eps=cfg.ac_eps)
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"model": self.model_opt, "actor": self.actor_opt, "critic": self.critic_opt}
@@ -95,14 +95,25 @@ class Agent(nn.Module):
         self.model_opt.step()
         return metrics, post
 
-    def train_actor_critic(self, post: State) -> dict:
-        """One update from imagination out of every posterior state of the batch."""
+    def diagnose(self, batch: dict) -> dict:
+        """Costly diagnostics for a logging step: the gradient norm of each world-model loss term on
+        the RSSM's weights (which term drives the latent state). Changes no weight."""
         with self.autocast():
-            actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten())
+            return self.world_model.term_gradient_norms(batch)
+
+    def train_actor_critic(self, post: State, batch: dict) -> dict:
+        """One update from imagination out of every posterior state (T, B) of ``batch``."""
+        dtype = torch.promote_types(post.feat.dtype, torch.float32)
+        replay = {"feat": post.feat, **{k: batch[k].transpose(0, 1).to(dtype) for k in ("reward", "cont", "is_first")}}
+        with self.autocast():
+            actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten(), replay=replay)
         self.actor_opt.zero_grad(set_to_none=True)
         self.critic_opt.zero_grad(set_to_none=True)
-        (actor_loss + critic_loss).backward()
         ac = self.actor_critic
+        # each loss reaches only its own module (the backprop actor's graph runs through the world
+        # model and the critic, whose weights must not take its gradient)
+        actor_loss.backward(inputs=list(ac.actor.parameters()))
+        critic_loss.backward(inputs=list(ac.critic.parameters()))
         metrics["grad_norm/actor"] = nn.utils.clip_grad_norm_(ac.actor.parameters(), self.cfg.ac_clip)
         metrics["grad_norm/critic"] = nn.utils.clip_grad_norm_(ac.critic.parameters(), self.cfg.ac_clip)
         self.actor_opt.step()
@@ -113,7 +124,7 @@ class Agent(nn.Module):
     def train_step(self, batch: dict) -> dict:
         """Algorithm 1's update: fit the world model, then the actor and critic on its rollouts."""
         metrics, post = self.train_world_model(batch)
-        metrics.update(self.train_actor_critic(post.detach()))
+        metrics.update(self.train_actor_critic(post.detach(), batch))
         return metrics
 
 

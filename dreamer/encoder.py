@@ -95,6 +95,14 @@ class FrozenEncoder(nn.Module):
     def train(self, mode: bool = True):  # frozen: BatchNorm always uses its running statistics
         return super().train(False)
 
+    def fingerprint(self) -> str:
+        """A digest of ψ's weights (12 hex digits): which encoder a run's embeddings came from."""
+        digest = hashlib.sha256()
+        for name, tensor in self.frame_average.state_dict().items():
+            digest.update(name.encode())
+            digest.update(tensor.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes())
+        return digest.hexdigest()[:12]
+
     @torch.no_grad()
     def forward(self, frames: torch.Tensor, batch: int = 64) -> torch.Tensor:
         device = next(self.parameters()).device

@@ -60,6 +60,8 @@ class RSSM(nn.Module):
         rho_stoch: Representation,
         rho_hidden: Representation,
         min_std: float = 0.1,
+        gru_norm: bool = False,
+        gru_update_bias: float = 0.0,
     ):
         super().__init__()
         self.rho_action, self.rho_embed = rho_action, rho_embed
@@ -70,7 +72,7 @@ class RSSM(nn.Module):
         self.img_in_z = EquivariantLinear(rho_stoch, rho_hidden, bias=False)
         self.img_in_a = EquivariantLinear(rho_action, rho_hidden, bias=False)
         self.img_in_norm = EquivariantLayerNorm(rho_hidden)
-        self.gru = EquivariantGRUCell(rho_hidden, rho_deter)
+        self.gru = EquivariantGRUCell(rho_hidden, rho_deter, norm=gru_norm, update_bias=gru_update_bias)
         # prior p(z_t | h_t) and posterior q(z_t | h_t, e_t): hidden layer, then mean and std fields
         self.prior_net = EquivariantMLP(rho_deter, rho_stoch * 2, hidden=rho_hidden, layers=1)
         self.post_h = EquivariantLinear(rho_deter, rho_hidden, bias=False)

@@ -33,7 +33,7 @@ import envs
 from envs import UserError
 
 from .agent import make_agent
-from .config import AGENTS, ModelConfig
+from .config import AGENTS, RECIPES, ModelConfig, recipe
 from .encoder import EncoderConfig, EncoderWeightsError, build_encoder
 from .provenance import code_version, machine
 from .replay import Replay
@@ -67,6 +67,10 @@ class TrainConfig:
     precision: str = "float32"
     threads: int = 2                # CPU threads for torch
     progress: bool = True
+    # the model settings start from this recipe (dreamer.config.RECIPES); model.* keys then override them
+    recipe: str = "paper_table2"
+    # gradient norm of each world-model loss term on the RSSM, at every log_every (5 extra backwards)
+    diagnose: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
 
@@ -79,7 +83,11 @@ def parse(argv: list[str]) -> TrainConfig:
     for arg in argv:
         if "=" not in arg:
             raise UserError(f"arguments are key=value, got {arg!r}")
-    base = OmegaConf.structured(TrainConfig)
+    chosen = [arg.partition("=")[2] for arg in argv if arg.partition("=")[0] == "recipe"]
+    name = chosen[-1] if chosen else TrainConfig.recipe
+    if name not in RECIPES:
+        raise UserError(f"unknown recipe {name!r}; valid: {', '.join(RECIPES)}")
+    base = OmegaConf.structured(TrainConfig(recipe=name, model=recipe(name)))
     OmegaConf.set_readonly(base, False)
     try:
         merged = OmegaConf.merge(base, OmegaConf.from_dotlist(argv))
@@ -283,12 +291,14 @@ def train(cfg: TrainConfig) -> dict:
         rng.bit_generator.state = ckpt["rng"]["numpy"]
         replay.restore(total=ckpt["replay_total"])
         print(f"resuming {logdir} at {counters['env_steps']} env steps", file=sys.stderr)
-    (logdir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1))
+    encoder = {} if setup.encoder is None else {"encoder_source": setup.encoder.source,
+                                                  "encoder_sha": setup.encoder.fingerprint()}
+    (logdir / "config.json").write_text(json.dumps({**dataclasses.asdict(cfg), **encoder}, indent=1))
     with open(logdir / "sittings.jsonl", "a") as f:  # one line per start or resume: what ran, where
         f.write(json.dumps({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                             "env_steps": counters["env_steps"], "code": code_version(), "torch": torch.__version__,
                             "device": str(device), "precision": str(setup.compute_dtype).removeprefix("torch."),
-                            **runtime, "machine": machine()}) + "\n")
+                            **runtime, **encoder, "machine": machine()}) + "\n")
     logger = Logger(logdir, counters.get("wall_s", 0.0), None if ckpt is None else counters["env_steps"])
     env, eval_env = setup.make_env(), setup.make_env()
     actor = Policy(setup)
@@ -352,6 +362,8 @@ def train(cfg: TrainConfig) -> dict:
             last["eval/return"] = float(np.mean(returns))
             logger.write(steps, {"eval/return": last["eval/return"], "eval/return_std": float(np.std(returns))})
         if steps % cfg.log_every < cfg.action_repeat and train_metrics:
+            if cfg.diagnose:
+                train_metrics.update(agent.diagnose(batch))
             elapsed = time.perf_counter() - start
             logger.write(steps, {**train_metrics, "updates": counters["updates"],
                                  "updates_per_s": (counters["updates"] - start_updates) / max(elapsed, 1e-9)})

@@ -41,11 +41,17 @@ class EmbeddingPrediction(nn.Module):
         self.predictor = EquivariantMLP(rho_feat, self.rho_embed, hidden=rho_hidden, layers=layers)
 
     def embed(self, batch: dict) -> torch.Tensor:
-        parts = [batch["embed"].float(), *(batch[k].float() for k in self.vectors)]
+        parts = [wide(batch["embed"]), *(wide(batch[k]) for k in self.vectors)]
         return parts[0] if len(parts) == 1 else torch.cat(parts, -1)
 
     def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
-        pred = wide(self.predictor(feat))
+        return self._error(wide(self.predictor(feat)), embed)
+
+    def baseline(self, batch: dict, embed: torch.Tensor) -> torch.Tensor:
+        """The loss of predicting every step's target by the batch's mean target."""
+        return self._error(embed.mean((0, 1)).expand_as(embed), embed)
+
+    def _error(self, pred: torch.Tensor, embed: torch.Tensor) -> torch.Tensor:
         d = self.image_dim
         loss = 1 - F.cosine_similarity(pred[..., :d], embed[..., :d], dim=-1)
         if self.vectors:
@@ -73,7 +79,7 @@ class ImageReconstruction(nn.Module):
         return batch["image"].float() / 255.0 - 0.5
 
     def _vectors(self, batch: dict) -> list[torch.Tensor]:
-        return [symlog(batch[k].float()) for k in self.vectors]
+        return [symlog(wide(batch[k])) for k in self.vectors]
 
     def embed(self, batch: dict) -> torch.Tensor:
         image = self._pixels(batch)
@@ -81,11 +87,23 @@ class ImageReconstruction(nn.Module):
         return torch.cat([features, *self._vectors(batch)], -1) if self.vectors else features
 
     def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
-        target = self._pixels(batch)
         recon = wide(self.decoder(feat.flatten(0, 1)).unflatten(0, feat.shape[:2]))
-        loss = (recon - target).pow(2).flatten(2).sum(-1)
-        if self.vectors:
-            loss = loss + (wide(self.vector_decoder(feat)) - torch.cat(self._vectors(batch), -1)).pow(2).sum(-1)
+        return self._error(recon, wide(self.vector_decoder(feat)) if self.vectors else None, *self._targets(batch))
+
+    def baseline(self, batch: dict, embed: torch.Tensor) -> torch.Tensor:
+        """The loss of predicting every step's pixels (and vectors) by the batch's mean."""
+        pixels, vectors = self._targets(batch)
+        mean = lambda x: None if x is None else x.mean((0, 1)).expand_as(x)  # noqa: E731
+        return self._error(mean(pixels), mean(vectors), pixels, vectors)
+
+    def _targets(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
+        return self._pixels(batch), torch.cat(self._vectors(batch), -1) if self.vectors else None
+
+    @staticmethod
+    def _error(recon, recon_vectors, pixels, vectors) -> torch.Tensor:
+        loss = (recon - pixels).pow(2).flatten(2).sum(-1)
+        if vectors is not None:
+            loss = loss + (recon_vectors - vectors).pow(2).sum(-1)
         return loss
 
 
@@ -116,7 +134,8 @@ class WorldModel(nn.Module):
                                                  cfg.mlp_layers)
         else:
             raise ValueError(f"observation must be 'embedding' or 'image', got {observation!r}")
-        self.rssm = RSSM(rho_action, self.obs_model.rho_embed, rho_deter, rho_stoch, self.rho_hidden, cfg.min_std)
+        self.rssm = RSSM(rho_action, self.obs_model.rho_embed, rho_deter, rho_stoch, self.rho_hidden, cfg.min_std,
+                         cfg.gru_norm, cfg.gru_update_bias)
         scalar = group.trivial
         self.reward_head = EquivariantMLP(rho_feat, scalar * cfg.reward_bins, self.rho_hidden, cfg.head_layers, out_gain=0.0)
         self.cont_head = EquivariantMLP(rho_feat, scalar, self.rho_hidden, cfg.head_layers)
@@ -131,32 +150,56 @@ class WorldModel(nn.Module):
     def cont(self, feat: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(wide(self.cont_head(feat)[..., 0]))
 
-    def loss(self, batch: dict, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, dict, State]:
-        """The world-model loss on a batch of sequences, batch-major (B, T, …) as sampled from replay.
+    def terms(self, batch: dict, noise: torch.Tensor | None = None) -> tuple[dict, State]:
+        """The weighted terms of the world-model loss, per step (T, B), and the posterior states.
 
-        Keys: "embed" (B, T, ρ_e.dim) or "image" (B, T, C, H, W) uint8; "action" (B, T, ρ_a.dim),
+        Keys of ``batch``: "embed" (B, T, ρ_e.dim) or "image" (B, T, C, H, W) uint8; "action" (B, T, ρ_a.dim),
         a_{t-1} before observation t; "reward" (B, T), received on arriving at observation t;
         "cont" (B, T), 0 where observation t is terminal; "is_first" (B, T). ``noise`` (T, B, ρ_z.dim)
-        drives the posterior samples (None: drawn). Returns the loss, metrics and the posterior states.
-        """
+        drives the posterior samples (None: drawn)."""
         tm = {k: v.transpose(0, 1) for k, v in batch.items()}  # time-major for the recurrence
         embed = self.obs_model.embed(tm)
-        post, prior = self.rssm.observe(embed, tm["action"].float(), tm["is_first"], noise=noise)
+        post, prior = self.rssm.observe(embed, wide(tm["action"]), tm["is_first"], noise=noise)
         feat = post.feat
-        obs_loss = self.obs_model.loss(feat, tm, embed)
-        reward_loss = -TwoHot(self.reward_head(feat)).log_prob(tm["reward"].float())
-        cont_loss = -bernoulli_log_prob(self.cont_head(feat)[..., 0], tm["cont"].float())
+        c = self.cfg
         kl_dyn = gaussian_kl(post.mean.detach(), post.std.detach(), prior.mean, prior.std)
         kl_rep = gaussian_kl(post.mean, post.std, prior.mean.detach(), prior.std.detach())
-        c = self.cfg
-        loss = (
-            c.beta_pred * (obs_loss + reward_loss + cont_loss)
-            + c.beta_dyn * kl_dyn.clamp(min=c.free_nats)
-            + c.beta_rep * kl_rep.clamp(min=c.free_nats)
-        ).mean()
+        terms = {
+            "obs": c.beta_pred * self.obs_model.loss(feat, tm, embed),
+            "reward": c.beta_pred * -TwoHot(self.reward_head(feat)).log_prob(wide(tm["reward"])),
+            "cont": c.beta_pred * -bernoulli_log_prob(self.cont_head(feat)[..., 0], wide(tm["cont"])),
+            "dyn": c.beta_dyn * kl_dyn.clamp(min=c.free_nats),
+            "rep": c.beta_rep * kl_rep.clamp(min=c.free_nats),
+        }
+        terms["_kl_dyn"], terms["_kl_rep"] = kl_dyn.detach(), kl_rep.detach()  # "_": metrics, not terms
+        with torch.no_grad():
+            terms["_obs_baseline"] = c.beta_pred * self.obs_model.baseline(tm, embed)
+        return terms, post
+
+    def loss(self, batch: dict, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, dict, State]:
+        """The world-model loss on a batch of sequences (keys as :meth:`terms`), its metrics and the
+        posterior states."""
+        terms, post = self.terms(batch, noise)
+        loss = sum(v for k, v in terms.items() if not k.startswith("_")).mean()
+        beta = self.cfg.beta_pred
         metrics = {
-            "loss/world_model": loss.detach(), "loss/obs": obs_loss.mean().detach(),
-            "loss/reward": reward_loss.mean().detach(), "loss/cont": cont_loss.mean().detach(),
-            "kl_dyn": kl_dyn.mean().detach(), "kl_rep": kl_rep.mean().detach(),
+            "loss/world_model": loss.detach(), "loss/obs": terms["obs"].mean().detach() / beta,
+            "loss/reward": terms["reward"].mean().detach() / beta, "loss/cont": terms["cont"].mean().detach() / beta,
+            "kl_dyn": terms["_kl_dyn"].mean(), "kl_rep": terms["_kl_rep"].mean(),
+            # what L_obs would be if the model predicted the batch's mean target: the bar it must beat
+            "loss/obs_baseline": terms["_obs_baseline"].mean() / beta,
         }
         return loss, metrics, post
+
+    def term_gradient_norms(self, batch: dict) -> dict:
+        """‖∂ term / ∂ θ_RSSM‖ for each weighted term of the loss."""
+        terms, _ = self.terms(batch)
+        params = [p for p in self.rssm.parameters() if p.requires_grad]
+        out = {}
+        for name, term in terms.items():
+            if name.startswith("_"):
+                continue
+            grads = torch.autograd.grad(term.mean(), params, retain_graph=True, allow_unused=True)
+            out[f"grad_rssm/{name}"] = torch.linalg.vector_norm(
+                torch.stack([torch.linalg.vector_norm(g.float()) for g in grads if g is not None]))
+        return out

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from dreamer import Agent, ModelConfig, make_agent
+from dreamer.config import RECIPES, recipe
 from dreamer.observations import ObservationLayout
 from envs.dmc.domains import DOMAINS
 from envs.manipulation.tasks import SYMMETRY as MANIPULATION
@@ -257,3 +258,37 @@ def test_imagined_dynamics_see_actions_clipped_like_the_environment():
                                            "action": 10 * torch.randn(H, N, rssm.rho_action.dim)})
     actions = torch.stack(seen)
     assert actions.abs().max() == 1.0 and (actions.abs() == 1.0).float().mean() > 0.5
+
+
+@pytest.mark.parametrize("name", SYMMETRIES)
+@pytest.mark.parametrize("recipe_name", RECIPES)
+def test_total_loss_is_invariant_for_every_recipe(name, recipe_name):
+    """Each recipe's losses (its GRU cell, critic targets, slowreg, repval, backprop actor) of a
+    transformed batch equal the original's, in float32 to rounding."""
+    sizes = {k: getattr(SMALL, k) for k in ("units", "deter", "stoch", "reward_bins", "horizon", "cnn_depth")}
+    agent = _agent(name, cfg=recipe(recipe_name).replace(**sizes))
+    wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
+    batch = _batch(agent)
+    B, T = batch["reward"].shape
+    H, N = agent.cfg.horizon, B * T
+    noise = torch.randn(T, B, rssm.rho_stoch.dim)
+    ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim), "action": torch.randn(H, N, rssm.rho_action.dim)}
+
+    def losses(b, post_noise, imag_noise):
+        ac.return_scale.fill_(1.0)
+        wm_loss, _, post = wm.loss(b, noise=post_noise)
+        replay = {"feat": post.feat, **{k: b[k].transpose(0, 1).float() for k in ("reward", "cont", "is_first")}}
+        actor_loss, critic_loss, metrics = ac.loss(wm, post.flatten(), noise=imag_noise, replay=replay)
+        # the REINFORCE actor loss is a small mean of large terms (see test_total_loss_is_invariant)
+        scale = (metrics["logp_abs"] * metrics["advantage_abs"]).item() if agent.cfg.actor_grad == "reinforce" else \
+            metrics["advantage_abs"].item()
+        return {"world model": (wm_loss.detach(), 0.0), "actor": (actor_loss.detach(), scale),
+                "critic": (critic_loss.detach(), 0.0)}
+
+    ref = losses(batch, noise, ac_noise)
+    for g in agent.symmetry.group.elements:
+        moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
+                       "action": _act(rssm.rho_action, g, ac_noise["action"])}
+        moved = losses(_transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise)
+        for key, (value, scale) in ref.items():
+            _close(moved[key][0], value, f"{recipe_name}: {key} loss, g={g}", RTOL, scale)

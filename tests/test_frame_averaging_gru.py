@@ -45,7 +45,12 @@ def test_frame_averaging_errors():
 def test_gru_equivariant_over_sequences(G, data, dtype, mode):
     rho_x = data.draw(representations(G, max_components=3))
     rho_h = data.draw(representations(G, permutation_only=True, max_components=3))
-    cell = EquivariantGRUCell(rho_x, rho_h).to(dtype)
+    # torch's gating, DreamerV3's normalised cell, with and without its update bias (only the
+    # plain cell exports to nn.GRUCell)
+    norm, update_bias = False, 0.0
+    if mode != "export":
+        norm, update_bias = data.draw(st.booleans()), data.draw(st.sampled_from([0.0, -1.0]))
+    cell = EquivariantGRUCell(rho_x, rho_h, norm=norm, update_bias=update_bias).to(dtype)
     with torch.no_grad():
         for p in cell.parameters():
             p.normal_()

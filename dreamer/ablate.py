@@ -1,0 +1,235 @@
+"""Learning A/B runs: ``python -m dreamer.ablate arms=defaults,critic seeds=0,1 out=results/ablation [train key=value …]``.
+
+Each arm is a set of ``dreamer.train`` overrides (:data:`ARMS`); every (arm, seed) is one ordinary
+training run in ``<out>/runs/<arm>-s<seed>``, so rerunning the same command resumes interrupted
+runs and skips finished ones. Every other ``key=value`` goes to every run unchanged (the task,
+``steps``, ``train_ratio`` …) and is checked before any run starts. ``parallel`` runs that many at
+once, splitting the CPU threads between them. ``run=false`` only tabulates what the runs have.
+
+Writes ``<out>/ablation.md`` and ``ablation.csv``: per arm and seed the env steps reached, the
+evaluation return (policy mode) at the last evaluation, and the mean training-episode return over
+the last 10k env steps (what DreamerV3 reports), with the mean over seeds; and ``ablation.png``,
+the curves. Each table names the commit, the dates and the machines of its runs.
+"""
+from __future__ import annotations
+
+import csv
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from envs import UserError
+
+from .provenance import code_version, machine
+from .report import read_metrics, read_sittings
+from .train import parse
+
+# The A/B arms of the learning issue, as changes to the defaults.
+ARMS: dict[str, list[str]] = {
+    "defaults": [],
+    # DreamerV3's critic: online targets, slowreg towards a 0.02-rate EMA copy, and the 2024 repval
+    "critic": ["model.critic_target=online", "model.slowreg=1.0", "model.repval=0.3", "model.slow_critic=0.98"],
+    "backprop": ["model.actor_grad=backprop"],  # the 2023 DreamerV3's and the paper code's actor gradient
+    "model_lr": ["model.model_lr=1e-4"],  # the paper code's world-model rate (table 2 says 1e-3)
+    "gru_heads": ["model.gru_norm=true", "model.gru_update_bias=-1.0", "model.head_layers=2"],
+    "paper_code": ["recipe=paper_code"],
+    "dreamerv3_2024": ["recipe=dreamerv3_2024"],
+}
+KEYS = ("arms", "seeds", "out", "parallel", "run")
+LAST = 10_000  # env steps over which the training-episode return is averaged
+
+
+def _split(argv: list[str]) -> tuple[dict, list[str]]:
+    own, forwarded = {}, []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if not sep:
+            raise UserError(f"arguments are key=value, got {arg!r}")
+        if key in KEYS:
+            own[key] = value
+        elif key in ("seed", "logdir"):
+            raise UserError(f"{key} is set per run by the ablation; give seeds=… and out=…")
+        else:
+            forwarded.append(arg)
+    if "out" not in own:
+        raise UserError("give out=<folder>")
+    arms = own.get("arms", "defaults").split(",")
+    bad = [a for a in arms if a not in ARMS]
+    if bad:
+        raise UserError(f"unknown arm {bad[0]!r}; valid arms: {', '.join(ARMS)}")
+    try:
+        seeds = [int(s) for s in own.get("seeds", "0,1").split(",")]
+        parallel = int(own.get("parallel", "1"))
+    except ValueError:
+        raise UserError("seeds are integers separated by commas, parallel an integer") from None
+    if parallel < 1:
+        raise UserError(f"parallel must be >= 1, got {parallel}")
+    if own.get("run", "true") not in ("true", "false"):
+        raise UserError(f"run must be true or false, got {own['run']!r}")
+    return {"arms": arms, "seeds": seeds, "out": Path(own["out"]), "parallel": parallel,
+            "run": own.get("run", "true") == "true"}, forwarded
+
+
+def commands(options: dict, forwarded: list[str]) -> dict[tuple[str, int], list[str]]:
+    """The ``dreamer.train`` arguments of every run, each checked by the trainer's own parser."""
+    threads = [] if any(a.startswith("threads=") for a in forwarded) else \
+        [f"threads={max(1, (os.cpu_count() or 1) // options['parallel'])}"]
+    runs = {}
+    for arm in options["arms"]:
+        for seed in options["seeds"]:
+            args = [*ARMS[arm], *forwarded, *threads, f"seed={seed}", "progress=false",
+                    f"logdir={options['out'] / 'runs' / f'{arm}-s{seed}'}"]
+            parse(args)  # a bad key fails here, before any run starts
+            runs[arm, seed] = args
+    return runs
+
+
+def launch(runs: dict, parallel: int) -> dict[tuple[str, int], int]:
+    """Run every command, ``parallel`` at a time; each run's output goes to ``<logdir>/train.log``."""
+    pending, active, codes = list(runs.items()), {}, {}
+    while pending or active:
+        while pending and len(active) < parallel:
+            key, args = pending.pop(0)
+            logdir = Path(args[-1].removeprefix("logdir="))
+            logdir.mkdir(parents=True, exist_ok=True)
+            log = open(logdir / "train.log", "a")
+            print(f"start {key[0]} seed {key[1]}: python -m dreamer.train {' '.join(args)}", file=sys.stderr)
+            active[key] = (subprocess.Popen([sys.executable, "-m", "dreamer.train", *args], stdout=log, stderr=log), log)
+        finished = [k for k, (proc, _) in active.items() if proc.poll() is not None]
+        if not finished:
+            time.sleep(5)
+        for key in finished:
+            proc, log = active.pop(key)
+            log.close()
+            codes[key] = proc.returncode
+            print(f"done {key[0]} seed {key[1]}: exit {proc.returncode}", file=sys.stderr)
+    return codes
+
+
+def outcome(logdir: Path) -> dict | None:
+    """A run's figures: env steps reached, last evaluation, training return over the last 10k steps."""
+    try:
+        config, rows = read_metrics(logdir)
+    except UserError:
+        return None
+    reached = max((r["env_steps"] for r in rows), default=0)
+    evals = [r for r in rows if "eval/return" in r]
+    train = [r["train/return"] for r in rows if "train/return" in r and r["env_steps"] > reached - LAST]
+    sittings = read_sittings(logdir)
+    return {"env_steps": reached, "eval_return": evals[-1]["eval/return"] if evals else None,
+            "eval_at": evals[-1]["env_steps"] if evals else None,
+            "train_return_last_10k": sum(train) / len(train) if train else None, "episodes_last_10k": len(train),
+            "code": sorted({s.get("code") or "?" for s in sittings}), "machine": sorted({s["machine"] for s in sittings}),
+            "started": sittings[0]["started"] if sittings else None, "config": config, "rows": rows}
+
+
+def _mean(values):
+    values = [v for v in values if v is not None]
+    return sum(values) / len(values) if values else None
+
+
+def _fmt(x):
+    return "–" if x is None else f"{x:.1f}"
+
+
+def tabulate(options: dict) -> dict:
+    out = options["out"]
+    results = {(arm, seed): outcome(out / "runs" / f"{arm}-s{seed}") for arm in options["arms"] for seed in options["seeds"]}
+    done = {k: v for k, v in results.items() if v is not None}
+    if not done:
+        raise UserError(f"no run in {out / 'runs'} has metrics yet")
+    any_run = next(iter(done.values()))["config"]
+    lines = [
+        f"# Learning A/B on {any_run['task']}: {', '.join(options['arms'])}",
+        "",
+        f"Written {datetime.date.today().isoformat()} by `python -m dreamer.ablate` (commit {code_version()}) from "
+        f"the runs in `{out / 'runs'}`. Settings shared by every run: train ratio {any_run['train_ratio']:g}, "
+        f"{any_run['steps']} env steps planned, precision {any_run['precision']}, action repeat "
+        f"{any_run['action_repeat']}, {any_run['eval_episodes']} evaluation episodes every {any_run['eval_every']} "
+        f"env steps. Eval: the policy's mode at the last evaluation; train: the mean return of the training "
+        f"episodes (exploring policy) over the last {LAST} env steps reached, as DreamerV3 reports.",
+        "",
+        "| arm | overrides | seed | env steps | eval return | train return (last 10k) |",
+        "|---|---|---|---|---|---|",
+    ]
+    rows = []
+    for arm in options["arms"]:
+        per_seed = [(seed, results[arm, seed]) for seed in options["seeds"]]
+        for seed, r in per_seed:
+            if r is None:
+                lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | not started | | |")
+                continue
+            lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | {r['env_steps']} | "
+                         f"{_fmt(r['eval_return'])} | {_fmt(r['train_return_last_10k'])} |")
+            rows.append([arm, seed, r["env_steps"], r["eval_return"], r["train_return_last_10k"]])
+        got = [r for _, r in per_seed if r is not None]
+        lines.append(f"| **{arm}** | mean of {len(got)} | | | **{_fmt(_mean(r['eval_return'] for r in got))}** | "
+                     f"**{_fmt(_mean(r['train_return_last_10k'] for r in got))}** |")
+    lines += ["", "Runs (commit, first start, machine):", ""]
+    for (arm, seed), r in done.items():
+        lines.append(f"- {arm}-s{seed}: {', '.join(r['code'])}; {r['started']}; {'; '.join(r['machine'])}")
+    lines.append(f"\nTabulated on {machine()}.")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "ablation.md").write_text("\n".join(lines) + "\n")
+    with open(out / "ablation.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["arm", "seed", "env_steps", "eval_return", "train_return_last_10k"])
+        w.writerows(rows)
+    _plot(options, results, out / "ablation.png")
+    return {f"{arm}-s{seed}": None if r is None else {k: r[k] for k in ("env_steps", "eval_return", "train_return_last_10k")}
+            for (arm, seed), r in results.items()}
+
+
+def _plot(options: dict, results: dict, path: Path) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, (ev, tr) = plt.subplots(1, 2, figsize=(10, 4), dpi=110, sharey=True)
+    for i, arm in enumerate(options["arms"]):
+        color = f"C{i}"
+        for j, seed in enumerate(options["seeds"]):
+            r = results[arm, seed]
+            if r is None:
+                continue
+            label = arm if j == 0 else None
+            evals = [(x["env_steps"], x["eval/return"]) for x in r["rows"] if "eval/return" in x]
+            train = [(x["env_steps"], x["train/return"]) for x in r["rows"] if "train/return" in x]
+            if evals:
+                ev.plot(*zip(*evals), marker="o", ms=3, color=color, label=label, alpha=0.8)
+            if train:
+                tr.plot(*zip(*train), color=color, label=label, alpha=0.6, lw=1)
+    ev.set_title("evaluation (policy mode)")
+    tr.set_title("training episodes")
+    for ax in (ev, tr):
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    ev.set_ylabel("episode return")
+    ev.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: list[str]) -> int:
+    try:
+        options, forwarded = _split(argv)
+        runs = commands(options, forwarded)
+        codes = launch(runs, options["parallel"]) if options["run"] else {}
+        table = tabulate(options)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({"runs": table, "failed": [f"{a}-s{s}" for (a, s), c in codes.items() if c != 0]}))
+    return 1 if any(c != 0 for c in codes.values()) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
