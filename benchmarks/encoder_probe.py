@@ -5,7 +5,10 @@
 Linear probe: ridge regression from the frame-averaged embedding of ONE frame to the physical state
 (positions and angles as cos/sin; velocities are not in one frame), fitted on frames from 40
 random-policy episodes (seeds 0–39) and scored (R²) on 20 other episodes (seeds 1000–1019), for each
-weight source. Many short episodes, because each reacher episode has its own target position.
+weight source (the in-domain encoder pretrained on random-policy frames, and on drawn states).
+For cartpole also on upright-pole frames (drawn states with cos θ > 0.9), the states that earn
+reward and that a random policy almost never visits; the probe is refitted there, on other
+upright frames, since the question is whether the embedding separates those states at all. Many short episodes, because each reacher episode has its own target position.
 The in-domain encoder is pretrained on first use (cached afterwards). Cost: milliseconds per env
 step (one frame, all |G| views) for the order-2 and order-4 groups, at 64² and upsampled to 224².
 """
@@ -57,6 +60,20 @@ def collect(task: str, seeds, frames_per_seed: int):
     return torch.from_numpy(np.stack(images)), np.array(targets)
 
 
+def collect_upright(task: str, n: int, seed: int):
+    """``n`` frames of drawn scenes with the pole within 25° of upright, and their variables."""
+    env = envs.make(task)
+    rng = np.random.default_rng(seed)
+    images, targets = [], []
+    while len(images) < n:
+        state = env.unwrapped.sample_state(rng)
+        if np.cos(state["physics_state"][1]) > 0.9:
+            images.append(env.unwrapped.observe()["image"])
+            targets.append([f(state["physics_state"], state) for f in VARIABLES[task].values()])
+    env.close()
+    return torch.from_numpy(np.stack(images)), np.array(targets)
+
+
 def ridge_r2(x_train, y_train, x_test, y_test) -> np.ndarray:
     """R² per target of ridge regression; λ picked on the last fifth of the training frames."""
     mu, sd = x_train.mean(0), x_train.std(0) + 1e-6
@@ -84,7 +101,10 @@ def main() -> int:
     torch.set_num_threads(args.threads)
 
     have_imagenet = imagenet_weights(EncoderConfig())[0] is not None
-    sources = (["imagenet"] if have_imagenet else []) + ["in_domain", "random"]
+    sources = {**({"imagenet": EncoderConfig(weights="imagenet")} if have_imagenet else {}),
+               "in_domain (policy frames)": EncoderConfig(weights="in_domain"),
+               "in_domain (drawn states)": EncoderConfig(weights="in_domain", pretrain_source="states"),
+               "random": EncoderConfig(weights="random")}
     lines = [f"# Encoder probe — {datetime.date.today().isoformat()}", "",
              f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
              f"Fit on {40 * args.frames} frames (episodes of seeds 0–39), R² on {20 * args.frames} held-out frames "
@@ -97,9 +117,17 @@ def main() -> int:
         group = envs.make(task).unwrapped.symmetry.group
         lines += [f"## {task} ({group})", "", "| weights | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]
-        for source in sources:
-            enc = build_encoder(EncoderConfig(weights=source), group, task)
-            r2 = ridge_r2(enc(train_x).numpy(), train_y, enc(test_x).numpy(), test_y)
+        upright = task == "cartpole_swingup"
+        if upright:
+            up_train = collect_upright(task, 40 * args.frames, seed=0)
+            up_test = collect_upright(task, 20 * args.frames, seed=1)
+            lines[-2] += " upright: " + " | upright: ".join(names) + " |"
+            lines[-1] += "---|" * len(names)
+        for source, cfg in sources.items():
+            enc = build_encoder(cfg, group, task)
+            r2 = list(ridge_r2(enc(train_x).numpy(), train_y, enc(test_x).numpy(), test_y))
+            if upright:
+                r2 += list(ridge_r2(enc(up_train[0]).numpy(), up_train[1], enc(up_test[0]).numpy(), up_test[1]))
             lines.append(f"| {source} | " + " | ".join(f"{v:.3f}" for v in r2) + " |")
             print(lines[-1], flush=True)
         lines.append("")

@@ -2,7 +2,7 @@
 
 Each arm is a set of ``dreamer.train`` overrides (:data:`ARMS`); every (arm, seed) is one ordinary
 training run in ``<out>/runs/<arm>-s<seed>``, so rerunning the same command resumes interrupted
-runs and skips finished ones. Every other ``key=value`` goes to every run unchanged (the task,
+runs (a finished one resumes at its end and stops at once). Every other ``key=value`` goes to every run unchanged (the task,
 ``steps``, ``train_ratio`` …) and is checked before any run starts. ``parallel`` runs that many at
 once, splitting the CPU threads between them. ``run=false`` only tabulates what the runs have.
 
@@ -36,6 +36,8 @@ ARMS: dict[str, list[str]] = {
     "backprop": ["model.actor_grad=backprop"],  # the 2023 DreamerV3's and the paper code's actor gradient
     "model_lr": ["model.model_lr=1e-4"],  # the paper code's world-model rate (table 2 says 1e-3)
     "gru_heads": ["model.gru_norm=true", "model.gru_update_bias=-1.0", "model.head_layers=2"],
+    # the frozen encoder pretrained on scenes drawn across the state space instead of random-policy frames
+    "encoder_states": ["encoder.weights=in_domain", "encoder.pretrain_source=states"],
     "paper_code": ["recipe=paper_code"],
     "dreamerv3_2024": ["recipe=dreamerv3_2024"],
 }
@@ -169,9 +171,11 @@ def tabulate(options: dict) -> dict:
         got = [r for _, r in per_seed if r is not None]
         lines.append(f"| **{arm}** | mean of {len(got)} | | | **{_fmt(_mean(r['eval_return'] for r in got))}** | "
                      f"**{_fmt(_mean(r['train_return_last_10k'] for r in got))}** |")
-    lines += ["", "Runs (commit, first start, machine):", ""]
+    lines += ["", "Runs (commit, first start, machine, encoder):", ""]
     for (arm, seed), r in done.items():
-        lines.append(f"- {arm}-s{seed}: {', '.join(r['code'])}; {r['started']}; {'; '.join(r['machine'])}")
+        source = r["config"].get("encoder_source", "trained end to end")
+        lines.append(f"- {arm}-s{seed}: {', '.join(r['code'])}; {r['started']}; {'; '.join(r['machine'])}; "
+                     f"encoder {source}")
     lines.append(f"\nTabulated on {machine()}.")
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablation.md").write_text("\n".join(lines) + "\n")

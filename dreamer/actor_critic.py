@@ -158,7 +158,10 @@ class ActorCritic(nn.Module):
             returns = lambda_returns(reward, cont, value, c.gamma, c.lam)  # (H, N)
         with torch.no_grad():
             weight = torch.cumprod(torch.cat([torch.ones_like(cont[:1]), c.gamma * cont[1:-1]]), 0)
-            self.return_scale.lerp_(return_range(returns).to(self.return_scale), 1 - c.return_decay)
+            # a non-finite batch (its update is skipped) must not poison the scale of every later one
+            span = return_range(returns).to(self.return_scale)
+            self.return_scale.copy_(torch.where(torch.isfinite(span), self.return_scale.lerp(span, 1 - c.return_decay),
+                                                self.return_scale))
         advantage = (returns - value[:-1]) / self.return_scale.clamp(min=1.0)
         mean, std, actions = torch.stack(means), torch.stack(stds), torch.stack(samples)
         logp = gaussian_log_prob(actions, mean, std)

@@ -86,13 +86,24 @@ class Agent(nn.Module):
         return {"model": count(self.world_model), "actor": count(self.actor_critic.actor),
                 "critic": count(self.actor_critic.critic)}
 
+    @staticmethod
+    def _step(opt: torch.optim.Optimizer, params, loss: torch.Tensor, clip: float) -> tuple[torch.Tensor, bool]:
+        """Clip and apply the gradients in ``params`` unless the loss or the gradient is NaN or infinite:
+        then the step is skipped and nothing changes (one bad batch must not reach the weights or Adam's
+        moments; the next update zeroes the gradients first)."""
+        norm = nn.utils.clip_grad_norm_(params, clip)
+        finite = bool(torch.isfinite(loss) & torch.isfinite(norm))
+        if finite:
+            opt.step()
+        return norm, finite
+
     def train_world_model(self, batch: dict) -> tuple[dict, State]:
         with self.autocast():
             loss, metrics, post = self.world_model.loss(batch)
         self.model_opt.zero_grad(set_to_none=True)
         loss.backward()
-        metrics["grad_norm/world_model"] = nn.utils.clip_grad_norm_(self.world_model.parameters(), self.cfg.model_clip)
-        self.model_opt.step()
+        metrics["grad_norm/world_model"], metrics["finite/world_model"] = self._step(
+            self.model_opt, self.world_model.parameters(), loss, self.cfg.model_clip)
         return metrics, post
 
     def diagnose(self, batch: dict) -> dict:
@@ -114,17 +125,20 @@ class Agent(nn.Module):
         # model and the critic, whose weights must not take its gradient)
         actor_loss.backward(inputs=list(ac.actor.parameters()))
         critic_loss.backward(inputs=list(ac.critic.parameters()))
-        metrics["grad_norm/actor"] = nn.utils.clip_grad_norm_(ac.actor.parameters(), self.cfg.ac_clip)
-        metrics["grad_norm/critic"] = nn.utils.clip_grad_norm_(ac.critic.parameters(), self.cfg.ac_clip)
-        self.actor_opt.step()
-        self.critic_opt.step()
-        ac.update_slow_critic()
+        metrics["grad_norm/actor"], metrics["finite/actor"] = self._step(
+            self.actor_opt, ac.actor.parameters(), actor_loss, self.cfg.ac_clip)
+        metrics["grad_norm/critic"], metrics["finite/critic"] = self._step(
+            self.critic_opt, ac.critic.parameters(), critic_loss, self.cfg.ac_clip)
+        if metrics["finite/critic"]:
+            ac.update_slow_critic()
         return metrics
 
     def train_step(self, batch: dict) -> dict:
         """Algorithm 1's update: fit the world model, then the actor and critic on its rollouts."""
         metrics, post = self.train_world_model(batch)
         metrics.update(self.train_actor_critic(post.detach(), batch))
+        finite = [metrics.pop(f"finite/{part}") for part in ("world_model", "actor", "critic")]
+        metrics["skipped"] = 3 - sum(finite)  # optimiser steps dropped for a non-finite loss or gradient
         return metrics
 
 

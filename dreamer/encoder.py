@@ -35,6 +35,7 @@ from groups import Group
 from .resnet import ResNet18
 
 WEIGHTS = ("auto", "imagenet", "in_domain", "random")
+PRETRAIN_SOURCES = ("policy", "states")
 IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
 DOWNLOAD_TIMEOUT_S = 10
 
@@ -49,7 +50,9 @@ class EncoderConfig:
     imagenet_path: str | None = None
     resolution: int = 64  # ψ's input side; the reference code upsampled to 224
     cache_dir: str = "~/.cache/equidreamer/encoders"
-    # in-domain pretraining (dreamer.pretrain_encoder): frames from a random policy, autoencoding
+    # in-domain pretraining (dreamer.pretrain_encoder), autoencoding frames from a random "policy" or
+    # of "states" drawn across the task's state space (every joint over its range; DMC tasks)
+    pretrain_source: str = "policy"
     pretrain_frames: int = 5000
     pretrain_steps: int = 400
     pretrain_batch: int = 32
@@ -59,10 +62,15 @@ class EncoderConfig:
     def __post_init__(self):
         if self.weights not in WEIGHTS:
             raise ValueError(f"unknown encoder weights {self.weights!r}; valid: {', '.join(WEIGHTS)}")
+        if self.pretrain_source not in PRETRAIN_SOURCES:
+            raise ValueError(f"unknown pretrain_source {self.pretrain_source!r}; valid: {', '.join(PRETRAIN_SOURCES)}")
 
     def pretrain_settings(self) -> dict:
         keys = ("resolution", "pretrain_frames", "pretrain_steps", "pretrain_batch", "pretrain_lr", "seed")
-        return {k: asdict(self)[k] for k in keys}
+        settings = {k: asdict(self)[k] for k in keys}
+        if self.pretrain_source != "policy":  # the default leaves the cache keys of earlier encoders as they were
+            settings["pretrain_source"] = self.pretrain_source
+        return settings
 
 
 class Upsampled(nn.Module):

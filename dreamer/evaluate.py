@@ -10,6 +10,9 @@ the trained agent of a run directory, E episodes with the policy's mode, returns
 Episodes too short for that leave the value comparison empty ("steps": 0). The critic learns the
 value of the sampling policy and is checked here under its mode, so some gap is expected while the
 policy's std is large; a factor of several says the critic has not caught up with the policy.
+The episodes run on the posterior's mean z_t; training only ever feeds the heads sampled latents,
+so ``sampled`` repeats both comparisons with z_t drawn from q(z_t | h_t, e_t) at every step (the
+same h_t): a large difference between the two says the heads rely on the posterior's noise level.
 """
 from __future__ import annotations
 
@@ -77,7 +80,7 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     feats, rewards = [[] for _ in range(episodes)], [[] for _ in range(episodes)]  # s_t and r_{t+1}
 
     def record(episode, state, reward):
-        feats[episode].append(state.feat)
+        feats[episode].append(state)
         rewards[episode].append(reward)
 
     env = setup.make_env()
@@ -90,11 +93,19 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     if video is not None:
         report["video"] = video
     if values:  # the heads run once per episode, on all its states, after the episodes
-        with torch.no_grad():
-            feat = [torch.cat(f) for f in feats]
-            v = [agent.actor_critic.critic(f).mean.double().cpu().numpy() for f in feat]
-            r_hat = [agent.world_model.reward(f).double().cpu().numpy() for f in feat]
-        report.update(calibration(v, r_hat, [np.asarray(r) for r in rewards], cfg.model.gamma))
+        generator = torch.Generator(device=setup.device).manual_seed(seed)
+        observed = [np.asarray(r) for r in rewards]
+
+        def heads(feat):
+            with torch.no_grad(), agent.autocast():
+                v = [agent.actor_critic.critic(f).mean.double().cpu().numpy() for f in feat]
+                r_hat = [agent.world_model.reward(f).double().cpu().numpy() for f in feat]
+            return calibration(v, r_hat, observed, cfg.model.gamma)
+
+        states = [[torch.cat(t) for t in zip(*((s.h, s.mean, s.std) for s in episode))] for episode in feats]
+        report.update(heads([torch.cat([h, mean], -1) for h, mean, _ in states]))
+        noise = [torch.randn(mean.shape, generator=generator, device=mean.device) for _, mean, _ in states]
+        report["sampled"] = heads([torch.cat([h, mean + std * e], -1) for (h, mean, std), e in zip(states, noise)])
     return report
 
 

@@ -1,6 +1,8 @@
 """In-domain pretraining of the frozen encoder ψ: ``python -m dreamer.pretrain_encoder task=cartpole_swingup``.
 
-Frames come from a random policy on the task. The objective is autoencoding: ψ's 512 pooled
+Frames come from a random policy on the task (``pretrain_source=policy``), or from states drawn
+across the task's state space (``states``: every joint uniform over its range, at rest) — a random
+policy almost never shows the states that earn reward (cartpole's pole upright). The objective is autoencoding: ψ's 512 pooled
 features must let a small decoder reconstruct the frame (at 32×32). We chose it over contrastive
 objectives because the world model's target must carry the *state* — where the cart, pole, arm and
 target are — and contrastive training with crop/shift augmentations is built to discard exactly
@@ -28,28 +30,37 @@ from .observations import ObservationLayout
 from .resnet import ResNet18
 
 
-def collect_frames(task: str, n: int, seed: int) -> tuple[torch.Tensor, "object"]:
-    """``n`` uint8 frames (n, C, H, W) from uniformly random actions, and the task's symmetry."""
+def collect_frames(task: str, n: int, seed: int, source: str = "policy") -> tuple[torch.Tensor, "object"]:
+    """``n`` uint8 frames (n, C, H, W) from uniformly random actions or drawn states, and the task's symmetry."""
     env = envs.make(task)
-    layout = ObservationLayout.of(env.observation_space)
-    rng = np.random.default_rng(seed)
-    frames, (obs, _) = [], env.reset(seed=seed)
-    while len(frames) < n:
-        frames.append(layout.pixels(obs["image"]))
-        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
-        if terminated or truncated:
-            obs, _ = env.reset()
-    symmetry = env.unwrapped.symmetry
-    env.close()
-    return torch.from_numpy(np.stack(frames)), symmetry
+    try:
+        if source == "states" and not hasattr(env.unwrapped, "sample_state"):
+            raise envs.UserError(f"pretrain_source=states needs a task whose scene can be drawn (DMC); {task} "
+                                 "cannot: use pretrain_source=policy")
+        layout = ObservationLayout.of(env.observation_space)
+        rng = np.random.default_rng(seed)
+        frames, (obs, _) = [], env.reset(seed=seed)
+        while len(frames) < n:
+            if source == "states":
+                env.unwrapped.sample_state(rng)
+                obs = env.unwrapped.observe()
+            frames.append(layout.pixels(obs["image"]))
+            if source == "policy":
+                obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+                if terminated or truncated:
+                    obs, _ = env.reset()
+        return torch.from_numpy(np.stack(frames)), env.unwrapped.symmetry
+    finally:
+        env.close()
 
 
 def pretrain(task: str, cfg: EncoderConfig, path: Path, log=print) -> Path:
     """Train ψ on ``task`` and save it to ``path`` (atomically: a crash leaves no half-written file)."""
     torch.manual_seed(cfg.seed)
     start = time.perf_counter()
-    log(f"pretraining the in-domain encoder for {task}: {cfg.pretrain_frames} frames, {cfg.pretrain_steps} steps")
-    frames, symmetry = collect_frames(task, cfg.pretrain_frames, cfg.seed)
+    log(f"pretraining the in-domain encoder for {task}: {cfg.pretrain_frames} frames ({cfg.pretrain_source}), "
+        f"{cfg.pretrain_steps} steps")
+    frames, symmetry = collect_frames(task, cfg.pretrain_frames, cfg.seed, cfg.pretrain_source)
     net = Upsampled(ResNet18(), cfg.resolution)
     decoder = ConvDecoder(ResNet18.out_dim, (frames.shape[1], 32, 32), depth=16)
     params = [*net.parameters(), *decoder.parameters()]
@@ -77,7 +88,9 @@ def pretrain(task: str, cfg: EncoderConfig, path: Path, log=print) -> Path:
 def main(argv: list[str]) -> int:
     fields = {f: type(getattr(EncoderConfig(), f)) for f in EncoderConfig.pretrain_settings(EncoderConfig())}
     fields.update(cache_dir=str)
-    names = {"frames": "pretrain_frames", "steps": "pretrain_steps", "batch": "pretrain_batch", "lr": "pretrain_lr"}
+    fields.update(pretrain_source=str)
+    names = {"frames": "pretrain_frames", "steps": "pretrain_steps", "batch": "pretrain_batch", "lr": "pretrain_lr",
+             "source": "pretrain_source"}
     options, task = {}, None
     try:
         for arg in argv:
@@ -98,12 +111,16 @@ def main(argv: list[str]) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    cfg = EncoderConfig(weights="in_domain", **options)
-    path = cache_path(cfg, task)
-    if path.is_file():
-        print(f"cached: {path}")
-        return 0
-    pretrain(task, cfg, path)
+    try:
+        cfg = EncoderConfig(weights="in_domain", **options)
+        path = cache_path(cfg, task)
+        if path.is_file():
+            print(f"cached: {path}")
+            return 0
+        pretrain(task, cfg, path)
+    except (ValueError, envs.UserError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -9,10 +9,11 @@ Memory is a ring buffer allocated once at ``capacity`` steps, so RAM stays flat 
 Sequences of ``length`` consecutive steps are sampled uniformly among those that do not straddle
 the write position; they may cross episode boundaries (the RSSM resets where ``is_first``), as in
 DreamerV3. With a ``directory``, every ``chunk`` new steps are appended to disk as one ``.npz``
-file, and ``Replay.restore`` rebuilds the buffer from those files. ``checkpoint()`` (called with the
-agent's checkpoint) flushes and deletes the chunks that fell out of the capacity, so the disk holds
-at most the capacity plus one checkpoint interval, and a resume from the last checkpoint finds
-every step it needs.
+file (durably: ``dreamer.storage``), and ``Replay.restore`` rebuilds the buffer from those files.
+Around the agent's checkpoint: ``flush()`` before it is written, ``prune(total)`` after it is
+durable, deleting the chunks that fell out of the capacity *of that checkpoint*. So a kill at any
+moment leaves every step the last durable checkpoint needs, and the disk holds at most the capacity
+plus one checkpoint interval.
 """
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from .storage import atomic_write
 
 
 class Replay:
@@ -54,21 +57,19 @@ class Replay:
         start, end = self._pending_from, self.total
         idx = np.arange(start, end) % self.capacity
         path = self.directory / f"{start:012d}-{end:012d}.npz"
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **{k: v[idx] for k, v in self.data.items()})
-        os.replace(tmp, path)
+        atomic_write(path, lambda f: np.savez(f, **{k: v[idx] for k, v in self.data.items()}))
         self._pending_from = end
 
-    def checkpoint(self) -> None:
-        """Flush, and drop the chunks entirely older than the capacity (pair it with the agent's checkpoint)."""
-        self.flush()
+    def prune(self, total: int) -> None:
+        """Delete the chunks that a checkpoint at ``total`` steps no longer needs (entirely older than
+        its capacity). Call it only once that checkpoint is durable."""
         if self.directory is not None:
             for old in self._chunks():
-                if _chunk_range(old)[1] <= self.total - self.capacity:
+                if _chunk_range(old)[1] <= total - self.capacity:
                     old.unlink()
 
     def _chunks(self) -> list[Path]:
-        return sorted(p for p in self.directory.glob("*-*.npz") if not p.name.endswith(".tmp.npz"))
+        return sorted(p for p in self.directory.glob("*-*.npz") if not p.name.endswith(".tmp.npz"))  # partial files of earlier versions
 
     def restore(self, total: int | None = None) -> None:
         """Refill from the chunk files up to ``total`` steps (default: all on disk), e.g. on resume.

@@ -23,6 +23,7 @@ from pathlib import Path
 from envs import UserError, key_values
 
 from .provenance import machine
+from .storage import read_jsonl
 
 KEYS = ("logdir", "out")
 
@@ -32,14 +33,16 @@ def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
     if not path.is_file() or not config.is_file():
         raise UserError(f"{logdir} is not a run directory (no metrics.jsonl and config.json); "
                         "train first with python -m dreamer.train")
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    return json.loads(config.read_text()), rows
+    try:
+        return json.loads(config.read_text()), read_jsonl(path)
+    except json.JSONDecodeError:
+        raise UserError(f"{config} is not valid JSON; it is rewritten at every start of the run") from None
 
 
 def read_sittings(logdir: Path) -> list[dict]:
     """The starts and resumes of a run (``sittings.jsonl``: time, env steps, code commit, machine)."""
     path = logdir / "sittings.jsonl"
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    return read_jsonl(path) if path.is_file() else []
 
 
 def summarise(config: dict, rows: list[dict]) -> dict:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
-import os
 import re
 import sys
 import time
@@ -38,9 +37,14 @@ from .encoder import EncoderConfig, EncoderWeightsError, build_encoder
 from .provenance import code_version, machine
 from .replay import Replay
 from .runtime import PRECISIONS, configure, resolve_device, resolve_precision
+from .storage import StorageError, atomic_write, read_jsonl
 from .video import write_gif
 
 CHECKPOINT = "checkpoint.pt"
+
+
+class TrainingStopped(RuntimeError):
+    """The run cannot go on (diverged, or its files cannot be written); one line for the user."""
 
 
 @dataclass
@@ -71,6 +75,9 @@ class TrainConfig:
     recipe: str = "paper_table2"
     # gradient norm of each world-model loss term on the RSSM, at every log_every (5 extra backwards)
     diagnose: bool = True
+    # an update whose loss or gradient is NaN or infinite is skipped (weights untouched) and counted;
+    # this many in a row stop the run, naming the last good checkpoint
+    max_nonfinite: int = 20
     model: ModelConfig = field(default_factory=ModelConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
 
@@ -112,7 +119,8 @@ def parse(argv: list[str]) -> TrainConfig:
         raise UserError(f"device must be auto, cpu or cuda[:N], got {cfg.device!r}")
     if cfg.precision not in PRECISIONS:
         raise UserError(f"precision must be one of {', '.join(PRECISIONS)}, got {cfg.precision!r}")
-    for name in ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every", "log_every", "action_repeat"):
+    for name in ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every", "log_every", "action_repeat",
+                 "max_nonfinite"):
         if getattr(cfg, name) is not None and getattr(cfg, name) < 1:
             raise UserError(f"{name} must be >= 1, got {getattr(cfg, name)}")
     return cfg
@@ -210,11 +218,8 @@ class Logger:
 
         path = logdir / "metrics.jsonl"
         if resume_step is not None and path.exists():
-            kept = [line for line in path.read_text().splitlines(keepends=True)
-                    if line.strip() and json.loads(line)["env_steps"] <= resume_step]
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text("".join(kept))
-            os.replace(tmp, path)
+            kept = "".join(json.dumps(row) + "\n" for row in read_jsonl(path) if row["env_steps"] <= resume_step)
+            atomic_write(path, lambda f: f.write(kept.encode()))
         self.file = open(path, "a")
         self.tb = SummaryWriter(str(logdir / "tb"), purge_step=None if resume_step is None else resume_step + 1)
         self.wall_offset, self.start = wall_s, time.perf_counter()
@@ -288,12 +293,15 @@ def train(cfg: TrainConfig) -> dict:
             opt.load_state_dict(ckpt["optimizers"][name])
         counters = ckpt["counters"]
         torch.set_rng_state(ckpt["rng"]["torch"])
+        if device.type == "cuda" and "cuda" in ckpt["rng"]:
+            torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
         rng.bit_generator.state = ckpt["rng"]["numpy"]
         replay.restore(total=ckpt["replay_total"])
         print(f"resuming {logdir} at {counters['env_steps']} env steps", file=sys.stderr)
     encoder = {} if setup.encoder is None else {"encoder_source": setup.encoder.source,
                                                   "encoder_sha": setup.encoder.fingerprint()}
-    (logdir / "config.json").write_text(json.dumps({**dataclasses.asdict(cfg), **encoder}, indent=1))
+    config_text = json.dumps({**dataclasses.asdict(cfg), **encoder}, indent=1)
+    atomic_write(logdir / "config.json", lambda f: f.write(config_text.encode()))
     with open(logdir / "sittings.jsonl", "a") as f:  # one line per start or resume: what ran, where
         f.write(json.dumps({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                             "env_steps": counters["env_steps"], "code": code_version(), "torch": torch.__version__,
@@ -304,15 +312,22 @@ def train(cfg: TrainConfig) -> dict:
     actor = Policy(setup)
     updates_per_agent_step = cfg.train_ratio / (cfg.batch * cfg.length)
 
+    saved_at, nonfinite_streak = [counters["env_steps"] if ckpt is not None else 0], 0
+
     def save() -> None:
+        if not all(torch.isfinite(p).all() for p in agent.parameters()):  # unreachable while updates are guarded
+            raise TrainingStopped(f"refusing to overwrite {ckpt_path} with non-finite weights")
         counters["wall_s"] = logger.wall_s()
-        replay.checkpoint()
+        replay.flush()
+        rng_state = {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}
+        if device.type == "cuda":
+            rng_state["cuda"] = torch.cuda.get_rng_state(device)
         state = {"config": dataclasses.asdict(cfg), "counters": dict(counters), "agent": agent.state_dict(),
                  "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
-                 "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}, "replay_total": replay.total}
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, ckpt_path)
+                 "rng": rng_state, "replay_total": replay.total}
+        atomic_write(ckpt_path, lambda f: torch.save(state, f))
+        replay.prune(replay.total)  # only now: until the new checkpoint is durable the old one may be resumed
+        saved_at[0] = counters["env_steps"]
 
     bar = None
     if cfg.progress:
@@ -355,6 +370,16 @@ def train(cfg: TrainConfig) -> dict:
                 train_metrics = agent.train_step(batch)
                 counters["updates"] += 1
                 counters["update_credit"] -= 1
+                if train_metrics["skipped"]:
+                    counters["nonfinite_updates"] = counters.get("nonfinite_updates", 0) + 1
+                    nonfinite_streak += 1
+                    if nonfinite_streak >= cfg.max_nonfinite:
+                        raise TrainingStopped(
+                            f"{nonfinite_streak} updates in a row had a non-finite loss or gradient (skipped, weights "
+                            f"untouched); the last good checkpoint is {ckpt_path} at {saved_at[0]} env steps: resume "
+                            f"from it with other settings (e.g. a lower model.model_lr) or start a new logdir")
+                else:
+                    nonfinite_streak = 0
         steps = counters["env_steps"]
         if cfg.eval_episodes and (steps % cfg.eval_every < cfg.action_repeat or steps >= cfg.steps):
             video = logdir / "videos" / f"eval_{steps:07d}.gif" if cfg.eval_video else None
@@ -366,6 +391,7 @@ def train(cfg: TrainConfig) -> dict:
                 train_metrics.update(agent.diagnose(batch))
             elapsed = time.perf_counter() - start
             logger.write(steps, {**train_metrics, "updates": counters["updates"],
+                                 "nonfinite_updates": counters.get("nonfinite_updates", 0),
                                  "updates_per_s": (counters["updates"] - start_updates) / max(elapsed, 1e-9)})
         if steps % cfg.checkpoint_every < cfg.action_repeat:
             save()
@@ -389,6 +415,9 @@ def main(argv: list[str]) -> int:
     except (UserError, EncoderWeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except (TrainingStopped, StorageError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     print(json.dumps({k: result[k] for k in ("env_steps", "agent_steps", "updates", "train/return", "eval/return")}))
     return 0
 

@@ -5,7 +5,9 @@ import urllib.error
 import pytest
 import torch
 
-from dreamer.encoder import EncoderConfig, EncoderWeightsError, build_encoder, imagenet_weights, load_resnet_weights
+from dreamer.encoder import (
+    EncoderConfig, EncoderWeightsError, build_encoder, cache_path, imagenet_weights, load_resnet_weights,
+)
 from dreamer.resnet import ResNet18
 from groups import C, D, transform_image
 
@@ -149,3 +151,18 @@ def test_building_the_encoder_leaves_the_run_seed_stream_alone():
         weights.append(next(encoder.parameters()).detach().clone())
     assert not torch.equal(draws[0], draws[1]) and torch.equal(draws[0], draws[2])
     assert torch.equal(weights[0], weights[1])
+
+
+def test_pretraining_frames_from_drawn_states(capsys):
+    from dreamer import pretrain_encoder
+
+    frames, symmetry = pretrain_encoder.collect_frames("cartpole_swingup", 6, seed=0, source="states")
+    assert frames.shape == (6, 3, 64, 64) and frames.dtype == torch.uint8
+    assert len({f.numpy().tobytes() for f in frames}) == 6  # every frame a different scene
+    # the default source keeps the cache key earlier encoders were stored under
+    assert "pretrain_source" not in EncoderConfig().pretrain_settings()
+    assert cache_path(EncoderConfig(pretrain_source="states"), "t") != cache_path(EncoderConfig(), "t")
+    assert pretrain_encoder.main(["task=block_pulling", "source=states"]) == 2
+    assert "use pretrain_source=policy" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="valid: policy, states"):
+        EncoderConfig(pretrain_source="replay")

@@ -320,3 +320,16 @@ def test_audit_cli_entry_point_has_no_traceback():
 def test_user_errors(call, message):
     with pytest.raises(envs.UserError, match=message.replace("(", r"\(")):
         call()
+
+
+def test_sample_state_covers_every_joint_range():
+    """Drawn scenes span the state space — cartpole's pole upright included, which a random policy
+    almost never shows — at rest and inside every limited joint's range."""
+    env = envs.make("cartpole_swingup").unwrapped
+    rng = np.random.default_rng(0)
+    states = np.array([env.sample_state(rng)["physics_state"] for _ in range(400)])
+    cart, pole, velocities = states[:, 0], states[:, 1], states[:, 2:]
+    assert np.all(np.abs(cart) <= 1.8) and cart.std() > 0.8
+    assert (np.cos(pole) > 0.95).mean() > 0.05 and (np.cos(pole) < -0.95).mean() > 0.05
+    assert np.all(velocities == 0)
+    env.close()

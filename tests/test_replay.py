@@ -31,7 +31,8 @@ def test_restore_after_a_crash_and_at_a_checkpoint(tmp_path):
     replay = Replay(60, SPEC, tmp_path, chunk=16)
     for t in range(130):
         replay.add(_step(t))
-    replay.checkpoint()  # the agent's checkpoint at step 130
+    replay.flush()  # the agent's checkpoint at step 130
+    replay.prune(130)
     for t in range(130, 150):
         replay.add(_step(t))
     # a "kill -9" at 150: chunks [128, 130) (checkpoint) and [130, 146) are on disk, 4 steps were not
@@ -45,9 +46,45 @@ def test_restore_after_a_crash_and_at_a_checkpoint(tmp_path):
     assert at_checkpoint.total == 130 and {int(v) for v in at_checkpoint.data["reward"]} == set(range(70, 130))
     for t in range(130, 140):
         at_checkpoint.add(_step(t))
-    at_checkpoint.checkpoint()
+    at_checkpoint.flush()
+    at_checkpoint.prune(140)
     final = Replay(60, SPEC, tmp_path, chunk=16)
     final.restore()
     assert final.total == 140 and {int(v) for v in final.data["reward"]} == set(range(80, 140))
     # disk stays bounded: chunks entirely older than the capacity are gone
     assert all(int(p.stem.split("-")[1]) > 140 - 60 for p in tmp_path.glob("*.npz"))
+
+
+def test_pruning_keeps_what_the_last_durable_checkpoint_needs(tmp_path):
+    """Past capacity, a new checkpoint's flush must not delete what the previous one needs: a kill
+    between the flush and the new checkpoint file resumes from the previous checkpoint."""
+    replay = Replay(40, SPEC, tmp_path, chunk=16)
+    for t in range(100):
+        replay.add(_step(t))
+    replay.flush()
+    replay.prune(100)  # checkpoint A at 100 needs steps [60, 100)
+    for t in range(100, 170):
+        replay.add(_step(t))
+    replay.flush()  # checkpoint B at 170 would be written now: "kill -9" before it is
+    resumed = Replay(40, SPEC, tmp_path, chunk=16)
+    resumed.restore(total=100)
+    assert resumed.total == 100 and {int(v) for v in resumed.data["reward"]} == set(range(60, 100))
+
+
+def test_a_failed_chunk_write_leaves_no_partial_file(tmp_path, monkeypatch):
+    import errno
+
+    from dreamer.storage import StorageError
+
+    replay = Replay(40, SPEC, tmp_path, chunk=1000)
+    for t in range(10):
+        replay.add(_step(t))
+
+    def full(f, **arrays):
+        f.write(b"partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savez", full)
+    with pytest.raises(StorageError, match="no space left on the device of .* free space there"):
+        replay.flush()
+    assert list(tmp_path.iterdir()) == []

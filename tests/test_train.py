@@ -93,6 +93,11 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert checked["value"]["gamma"] == 0.9 and checked["value"]["min_steps_after"] == 29
     assert checked["value"]["steps"] == 250 - 29 and checked["reward"]["steps"] == 249
     assert checked["value"]["actual_mean"] > 0  # cartpole's swing-up reward is positive everywhere
+    # the same steps with sampled latents: the observed returns are the same, the predictions not
+    sampled = checked["sampled"]
+    assert sampled["value"]["steps"] == checked["value"]["steps"]
+    assert sampled["value"]["actual_mean"] == checked["value"]["actual_mean"]
+    assert sampled["value"]["predicted_mean"] != checked["value"]["predicted_mean"]
     assert evaluate.main([f"logdir={tmp_path / 'run'}", "values=maybe"]) == 2
     assert "values must be true or false" in capsys.readouterr().err
 

@@ -28,6 +28,8 @@ from . import ACTION_REPEAT
 from .domains import EPISODE_ENV_STEPS, SPLIT, domain, get_scene, set_scene
 from .render import PixelRenderer
 
+SLIDE, HINGE = 2, 3  # MuJoCo's joint types (mjtJoint)
+
 
 class DMCEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"]}
@@ -100,6 +102,23 @@ class DMCEnv(gym.Env):
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         set_scene(self.physics, self._domain.target_geom, state)
+
+    def sample_state(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """A scene drawn across the state space, at rest: a reset (which draws any target), then every
+        hinge and slide joint uniform over its range — a full turn for an unlimited hinge; unlimited
+        slides and free joints keep the reset's value. Sets it and returns it."""
+        with self.physics.reset_context():
+            self._task.initialize_episode(self.physics)
+        model, qpos = self.physics.model, self.physics.data.qpos
+        for j in range(model.njnt):
+            kind, address = int(model.jnt_type[j]), int(model.jnt_qposadr[j])
+            if model.jnt_limited[j] and kind in (HINGE, SLIDE):
+                qpos[address] = rng.uniform(*model.jnt_range[j])
+            elif kind == HINGE:
+                qpos[address] = rng.uniform(-np.pi, np.pi)
+        self.physics.data.qvel[:] = 0
+        self.physics.forward()
+        return self.get_state()
 
     def rollout(self, state: dict[str, np.ndarray], actions: np.ndarray) -> tuple[list[dict], np.ndarray]:
         """From ``state``, one action per *env* step (no repeat, no rendering): the states after each

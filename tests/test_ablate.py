@@ -1,0 +1,35 @@
+"""``python -m dreamer.ablate``: arms × seeds as ordinary training runs, resumable, and their table."""
+import json
+
+from dreamer import ablate
+
+from test_train import TINY
+
+
+def test_two_arms_train_resume_and_tabulate(tmp_path, capsys):
+    out = tmp_path / "ab"
+    args = ["arms=defaults,paper_code", "seeds=0", f"out={out}", "parallel=2", "task=cartpole_swingup",
+            *[a for a in TINY if not a.startswith("threads=")], "eval_every=80"]
+    assert ablate.main(args) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["failed"] == [] and set(result["runs"]) == {"defaults-s0", "paper_code-s0"}
+    assert all(r["env_steps"] == 160 and r["eval_return"] is not None for r in result["runs"].values())
+    config = json.loads((out / "runs" / "paper_code-s0" / "config.json").read_text())
+    assert config["recipe"] == "paper_code" and config["model"]["actor_grad"] == "backprop"
+    assert config["threads"] == 1 and config["encoder_source"].startswith("random")
+    table = (out / "ablation.md").read_text()
+    assert "| **paper_code** | mean of 1 |" in table and (out / "ablation.csv").is_file()
+    # the same command again: every run is finished, nothing is retrained
+    assert ablate.main(args) == 0
+    logs = (out / "runs" / "defaults-s0" / "sittings.jsonl").read_text().splitlines()
+    assert len(logs) == 2 and json.loads(logs[-1])["env_steps"] == 160
+
+
+def test_bad_arms_or_keys_exit_2_before_any_run(tmp_path, capsys):
+    for bad, message in [(["arms=defaults,magic"], "unknown arm 'magic'; valid arms: defaults, critic"),
+                         (["model.unitz=3"], "unknown key 'unitz'"),
+                         (["seed=3"], "seed is set per run by the ablation"),
+                         (["seeds=a"], "seeds are integers")]:
+        assert ablate.main([f"out={tmp_path / 'ab'}", *bad]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "ab").exists()

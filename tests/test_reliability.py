@@ -1,0 +1,117 @@
+"""Training survives what users and machines do: an exact resume, a torn log line, NaN losses and a
+full disk, each with nothing lost and one line to say what happened."""
+import errno
+import json
+
+import torch
+
+from dreamer import train
+from dreamer.storage import read_jsonl
+
+from test_train import TINY
+
+# one episode is 1000 env steps = 125 agent steps at action repeat 8: 1000 is an episode boundary
+EXACT = [*TINY, "task=cartpole_swingup", "action_repeat=8", "checkpoint_every=1000", "log_every=200"]
+
+
+def _state(run):
+    return torch.load(run / "checkpoint.pt", weights_only=True)
+
+
+def _rows_after(run, step):
+    drop = {"wall_s", "updates_per_s"}  # wall-clock figures differ between sittings
+    return [{k: v for k, v in r.items() if k not in drop} for r in read_jsonl(run / "metrics.jsonl")
+            if r["env_steps"] > step]
+
+
+def test_resume_at_an_episode_boundary_equals_the_uninterrupted_run(tmp_path, capsys):
+    """Stopped at a checkpoint between episodes and resumed, a run is the uninterrupted run of the
+    same seed: the same weights, optimiser moments, random states and logged losses afterwards."""
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    assert train.main([*EXACT, "steps=1400", f"logdir={whole}"]) == 0
+    assert train.main([*EXACT, "steps=1000", f"logdir={parts}"]) == 0
+    assert train.main([*EXACT, "steps=1400", f"logdir={parts}"]) == 0
+    a, b = _state(whole), _state(parts)
+    assert a["counters"]["updates"] == b["counters"]["updates"] > 0
+    for key, value in a["agent"].items():
+        assert torch.equal(value, b["agent"][key]), f"parameter {key}"
+    for name, opt in a["optimizers"].items():
+        for slot, moments in opt["state"].items():
+            for key, value in moments.items():
+                assert torch.equal(value, b["optimizers"][name]["state"][slot][key]), f"{name} optimiser {slot}.{key}"
+    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"]) and a["rng"]["numpy"] == b["rng"]["numpy"]
+    after = _rows_after(whole, 1000)
+    assert any("loss/world_model" in r for r in after) and after == _rows_after(parts, 1000)
+
+
+def test_a_torn_last_log_line_is_dropped_on_resume(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=80", f"logdir={run}"]) == 0
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write('{"env_steps": 84, "wall_s": 1.')  # a kill in the middle of a write
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=160", f"logdir={run}"]) == 0
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    assert all(json.loads(line) for line in lines) and json.loads(lines[-1])["env_steps"] == 160
+
+
+def _nan_after(monkeypatch, calls_before_nan, every=1):
+    from dreamer.world_model import WorldModel
+
+    original, count = WorldModel.loss, {"n": 0}
+
+    def loss(self, *args, **kwargs):
+        value, metrics, post = original(self, *args, **kwargs)
+        count["n"] += 1
+        bad = count["n"] > calls_before_nan and (count["n"] - calls_before_nan) % every == 0
+        return (value * float("nan") if bad else value), metrics, post
+
+    monkeypatch.setattr(WorldModel, "loss", loss)
+
+
+def test_nan_losses_are_skipped_and_counted(tmp_path, monkeypatch, capsys):
+    _nan_after(monkeypatch, calls_before_nan=5, every=3)  # one update in three after the fifth
+    run = tmp_path / "run"
+    assert train.main([*TINY, "task=cartpole_swingup", f"logdir={run}"]) == 0
+    ckpt = _state(run)
+    assert ckpt["counters"]["nonfinite_updates"] > 0
+    assert all(torch.isfinite(v).all() for v in ckpt["agent"].values() if v.is_floating_point())
+    for opt in ckpt["optimizers"].values():
+        assert all(torch.isfinite(v).all() for s in opt["state"].values() for v in s.values())
+    logged = [r["nonfinite_updates"] for r in read_jsonl(run / "metrics.jsonl") if "nonfinite_updates" in r]
+    assert logged[-1] > 0 and logged == sorted(logged)
+
+
+def test_a_run_of_nan_losses_stops_naming_the_last_good_checkpoint(tmp_path, monkeypatch, capsys):
+    run = tmp_path / "run"
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=80", f"logdir={run}"]) == 0
+    good = (run / "checkpoint.pt").read_bytes()
+    _nan_after(monkeypatch, calls_before_nan=0)  # every update from now on
+    assert train.main([*TINY, "task=cartpole_swingup", "max_nonfinite=3", f"logdir={run}"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and err[0].startswith("resuming")  # the resume notice, then one line
+    assert "3 updates in a row had a non-finite loss" in err[1] and f"{run / 'checkpoint.pt'} at 80 env steps" in err[1]
+    assert (run / "checkpoint.pt").read_bytes() == good
+
+
+def test_a_full_disk_stops_with_one_line_and_keeps_the_previous_checkpoint(tmp_path, monkeypatch, capsys):
+    run = tmp_path / "run"
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=80", f"logdir={run}"]) == 0
+    good = (run / "checkpoint.pt").read_bytes()
+    original = torch.save
+
+    def full(obj, f, *args, **kwargs):
+        if isinstance(obj, dict) and "optimizers" in obj:  # the agent's checkpoint
+            f.write(b"x" * 4096)
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return original(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", full)
+    capsys.readouterr()
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=160", f"logdir={run}"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: no space left on the device of") and "the previous checkpoint is intact" in err
+    assert (run / "checkpoint.pt").read_bytes() == good
+    assert not list(run.glob("*.tmp"))
+    monkeypatch.setattr(torch, "save", original)
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=160", f"logdir={run}"]) == 0  # space freed: resumes
+    assert _state(run)["counters"]["env_steps"] == 160
