@@ -58,9 +58,9 @@ def pretrain(task: str, cfg: EncoderConfig, path: Path, log=print) -> Path:
     """Train ψ on ``task`` and save it to ``path`` (atomically: a crash leaves no half-written file)."""
     torch.manual_seed(cfg.seed)
     start = time.perf_counter()
+    frames, symmetry = collect_frames(task, cfg.pretrain_frames, cfg.seed, cfg.pretrain_source)
     log(f"pretraining the in-domain encoder for {task}: {cfg.pretrain_frames} frames ({cfg.pretrain_source}), "
         f"{cfg.pretrain_steps} steps")
-    frames, symmetry = collect_frames(task, cfg.pretrain_frames, cfg.seed, cfg.pretrain_source)
     net = Upsampled(ResNet18(), cfg.resolution)
     decoder = ConvDecoder(ResNet18.out_dim, (frames.shape[1], 32, 32), depth=16)
     params = [*net.parameters(), *decoder.parameters()]
@@ -103,7 +103,10 @@ def main(argv: list[str]) -> int:
             name = names.get(key, key)
             if name not in fields:
                 raise ValueError(f"unknown key {key!r}; valid: task, {', '.join(sorted({*names, 'resolution', 'seed', 'cache_dir'}))}")
-            options[name] = fields[name](value)
+            try:
+                options[name] = fields[name](value)
+            except ValueError:
+                raise ValueError(f"{key} must be {fields[name].__name__}, got {value!r}") from None
         if task is None:
             raise ValueError("give task=<name>")
         if task not in envs.tasks():

@@ -18,6 +18,7 @@ plus one checkpoint interval.
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -74,23 +75,31 @@ class Replay:
     def restore(self, total: int | None = None) -> None:
         """Refill from the chunk files up to ``total`` steps (default: all on disk), e.g. on resume.
 
-        Steps on disk beyond ``total`` (written after the checkpoint that is being resumed) are dropped.
-        """
-        self.total, rewrite_from = 0, None
+        Steps on disk beyond ``total`` (written after the checkpoint that is being resumed) are dropped,
+        but only once every chunk has been read: an unreadable chunk raises ValueError naming it and
+        leaves the files as they were."""
+        self.total, rewrite_from, drop = 0, None, []
         for path in self._chunks():
             start, end = _chunk_range(path)
             if total is not None and start >= total:
-                path.unlink()
+                drop.append(path)
                 continue
             stop = end if total is None else min(end, total)
-            with np.load(path) as f:
+            try:
+                with np.load(path) as f:
+                    arrays = {key: f[key] for key in self.data}
                 for t in range(max(start, stop - self.capacity), stop):
                     for key, array in self.data.items():
-                        array[t % self.capacity] = f[key][t - start]
+                        array[t % self.capacity] = arrays[key][t - start]
+            except (OSError, ValueError, KeyError, IndexError, zipfile.BadZipFile) as e:
+                raise ValueError(f"replay chunk {path} is unreadable ({type(e).__name__}); restore it, or delete "
+                                 f"the run's checkpoint and replay/ to start over") from None
             self.total = stop
             if stop < end:  # cut at the checkpoint: rewrite this chunk's kept part below
-                path.unlink()
+                drop.append(path)
                 rewrite_from = start
+        for path in drop:
+            path.unlink()
         self._pending_from = self.total if rewrite_from is None else rewrite_from
         self.flush()
 

@@ -276,6 +276,8 @@ def train(cfg: TrainConfig) -> dict:
     runtime = configure(cfg.threads)
     device = resolve_device(cfg.device)
     logdir = Path(cfg.logdir or f"runs/{cfg.task}-{cfg.agent}-{cfg.seed}")
+    if logdir.exists() and not logdir.is_dir():
+        raise UserError(f"logdir {logdir} is a file; give a directory (new, or a run's to resume it)")
     ckpt_path = logdir / CHECKPOINT
     ckpt = load_checkpoint(ckpt_path, cfg) if ckpt_path.exists() else None
     torch.manual_seed(cfg.seed)
@@ -296,7 +298,10 @@ def train(cfg: TrainConfig) -> dict:
         if device.type == "cuda" and "cuda" in ckpt["rng"]:
             torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
         rng.bit_generator.state = ckpt["rng"]["numpy"]
-        replay.restore(total=ckpt["replay_total"])
+        try:
+            replay.restore(total=ckpt["replay_total"])
+        except ValueError as e:
+            raise UserError(str(e)) from None
         print(f"resuming {logdir} at {counters['env_steps']} env steps", file=sys.stderr)
     encoder = {} if setup.encoder is None else {"encoder_source": setup.encoder.source,
                                                   "encoder_sha": setup.encoder.fingerprint()}

@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         options = parse(sys.argv[1:] if argv is None else argv)
         rows = importlib.import_module(tasks()[options["task"]]).audit(**options)
     except UserError as e:
-        print(f"envs.audit: {e}", file=sys.stderr)
+        print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"### {options['task']} (samples={options['samples']}, seed={options['seed']}, steps={options['steps']})\n")
     print(markdown(rows))
