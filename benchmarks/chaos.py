@@ -45,8 +45,16 @@ def _start(logdir: Path, log, steps: int) -> subprocess.Popen:
                             stdout=log, stderr=log, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
 
 
-def _writing(logdir: Path) -> bool:
-    return any(logdir.glob("*.tmp")) or any((logdir / "replay").glob("*.tmp"))
+def _writing(logdir: Path, since: float) -> bool:
+    """A temporary file of this sitting exists: a checkpoint, replay chunk or log rewrite is being
+    written (an earlier kill's leftover, older than ``since``, does not count)."""
+    for tmp in [*logdir.glob("*.tmp"), *(logdir / "replay").glob("*.tmp")]:
+        try:
+            if tmp.stat().st_mtime >= since:
+                return True
+        except FileNotFoundError:  # renamed into place meanwhile
+            pass
+    return False
 
 
 def check(logdir: Path, furthest: int) -> dict:
@@ -95,15 +103,16 @@ def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS, win
     results = []
     for i in range(kills):
         during_write = i % 2 == 1
+        since = time.time()
         proc = _start(logdir, out, steps)
         started, deadline = time.monotonic(), time.monotonic() + (60 if during_write else rng.uniform(*window))
         while time.monotonic() < deadline and proc.poll() is None:
-            if during_write and _writing(logdir):
+            if during_write and _writing(logdir, since):
                 break
             time.sleep(0.002 if during_write else 0.05)
         if proc.poll() is not None:
             raise RuntimeError(f"the run ended before kill {i + 1} (exit {proc.returncode}); see {workdir / 'train.log'}")
-        writing = _writing(logdir)
+        writing = _writing(logdir, since)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         metrics = logdir / "metrics.jsonl"

@@ -23,10 +23,19 @@ import equinn.fourier  # noqa: E402
 equinn.fourier.set_block_product("never")
 
 
-
 @pytest.fixture
 def block_product():
     """Set equinn's block-product mode for one test; the default ("never") comes back after it."""
     previous = equinn.fourier.set_block_product("never")
     yield equinn.fourier.set_block_product
     equinn.fourier.set_block_product(previous)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """How many non-identity group elements each property test checked its property at."""
+    from strategies import CHECKED
+
+    if CHECKED:
+        terminalreporter.section("equivariance checked at non-identity group elements")
+        for test, count in sorted(CHECKED.items()):
+            terminalreporter.write_line(f"{count:6d}  {test}")

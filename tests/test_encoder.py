@@ -1,6 +1,7 @@
 """The frozen frame-averaged ResNet-18 (issue 6): weight loading, sources, equivariance."""
 import sys
 import urllib.error
+from pathlib import Path
 
 import pytest
 import torch
@@ -166,3 +167,18 @@ def test_pretraining_frames_from_drawn_states(capsys):
     assert "use pretrain_source=policy" in capsys.readouterr().err
     with pytest.raises(ValueError, match="valid: policy, states"):
         EncoderConfig(pretrain_source="replay")
+
+
+def test_resnet_matches_torchvision_on_a_committed_fixture():
+    """Our ResNet-18 against torchvision's own ``resnet18`` (eval mode), run once on formula weights
+    and images by tests/fixtures/make_resnet_fixture.py; the output is committed."""
+    sys.path.insert(0, str(Path(__file__).parent / "fixtures"))
+    import resnet_formula
+
+    reference = torch.load(Path(__file__).parent / "fixtures" / "resnet18_torchvision.pt", weights_only=True)
+    net = ResNet18()
+    net.load_state_dict(resnet_formula.weights([(k, tuple(v.shape)) for k, v in net.state_dict().items()]))
+    with torch.no_grad():
+        ours = net.eval()(resnet_formula.image())  # normalises internally, as torchvision's users do outside
+    assert reference["torchvision"].startswith("0.29")
+    torch.testing.assert_close(ours, reference["features"], rtol=1e-5, atol=1e-5 * reference["features"].abs().max().item())

@@ -7,7 +7,9 @@ from torch import nn
 
 from equinn import EquivariantGRUCell, FrameAveraging, expand_once
 from groups import C, D, transform_image
-from strategies import MODES, act, assert_close_equivariant, dtypes, elements, groups_, image_groups, in_mode, representations
+from strategies import (
+    MODES, act, assert_close_equivariant, dtypes, every_element, groups_, image_groups, in_mode, representations,
+)
 
 
 def random_cnn(fields: int, channels: int = 3) -> nn.Module:
@@ -18,19 +20,20 @@ def random_cnn(fields: int, channels: int = 3) -> nn.Module:
     )
 
 
-@given(image_groups(), st.data(), dtypes, st.booleans())
+@dtypes
+@pytest.mark.parametrize("train", [True, False])
+@given(G=image_groups(), data=st.data())
 def test_frame_averaging_is_exact_for_any_cnn(G, data, dtype, train):
     fields = data.draw(st.integers(1, 5))
     fa = FrameAveraging(random_cnn(fields), G, fields)
     obs = torch.randn(4, 3, 12, 12, dtype=dtype)
     fa.encoder(obs[:1].float())  # materialise the lazy layer
     fa = fa.to(dtype).train(train)
-    g = data.draw(elements(G))
     with torch.no_grad():
-        lhs = fa(transform_image(g, obs))
-        rhs = act(fa.rho_out, g, fa(obs))
-    assert lhs.shape == (4, fields * G.order)
-    assert_close_equivariant(lhs, rhs, obs, f"g={g}")
+        out = fa(obs)
+        assert out.shape == (4, fields * G.order)
+        for g in every_element(G, "train" if train else "eval", dtype):
+            assert_close_equivariant(fa(transform_image(g, obs)), act(fa.rho_out, g, out), obs, f"g={g}")
 
 
 def test_frame_averaging_errors():
@@ -41,7 +44,9 @@ def test_frame_averaging_errors():
         fa(torch.randn(2, 3, 8, 8))
 
 
-@given(groups_(), st.data(), dtypes, MODES)
+@dtypes
+@MODES
+@given(G=groups_(), data=st.data())
 def test_gru_equivariant_over_sequences(G, data, dtype, mode):
     rho_x = data.draw(representations(G, max_components=3))
     rho_h = data.draw(representations(G, permutation_only=True, max_components=3))
@@ -58,7 +63,6 @@ def test_gru_equivariant_over_sequences(G, data, dtype, mode):
     T, B = 6, 3
     xs = torch.randn(T, B, rho_x.dim, dtype=dtype)
     h0 = torch.randn(B, rho_h.dim, dtype=dtype)
-    g = data.draw(elements(G))
 
     def unroll(xs, h):
         out = []
@@ -68,9 +72,10 @@ def test_gru_equivariant_over_sequences(G, data, dtype, mode):
                 out.append(h)
         return torch.stack(out)
 
-    lhs = unroll(act(rho_x, g, xs), act(rho_h, g, h0))
-    rhs = act(rho_h, g, unroll(xs, h0))
-    assert_close_equivariant(lhs, rhs, torch.cat([xs.flatten(), h0.flatten()]), f"g={g}")
+    out = unroll(xs, h0)
+    for g in every_element(G, mode, dtype):
+        assert_close_equivariant(unroll(act(rho_x, g, xs), act(rho_h, g, h0)), act(rho_h, g, out),
+                                 torch.cat([xs.flatten(), h0.flatten()]), f"g={g}")
 
 
 def test_gru_export_and_gradients():

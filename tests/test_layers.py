@@ -8,7 +8,9 @@ from equinn import (
     EquivariantLayerNorm, EquivariantMLP, GroupPooling, InvariantProjection, NormNonlinearity, PointwiseNonlinearity,
 )
 from groups import C, D
-from strategies import MODES, act, assert_close_equivariant, dtypes, elements, groups_, in_mode, representations
+from strategies import (
+    MODES, act, assert_close_equivariant, dtypes, every_element, groups_, in_mode, representations, rounding_error,
+)
 
 
 def _perturb(module):
@@ -17,33 +19,42 @@ def _perturb(module):
             p.add_(torch.randn_like(p))
 
 
-def _check(module, rho_in, rho_out, g, dtype, batch=6):
+def _check(module, rho_in, rho_out, G, dtype, mode="train", batch=6):
+    """f(ρ_in(g) x) = ρ_out(g) f(x) at every element g of G."""
     x = torch.randn(batch, rho_in.dim, dtype=dtype) * 2
     with torch.no_grad():
-        assert_close_equivariant(module(act(rho_in, g, x)), act(rho_out, g, module(x)), x, f"{module.__class__.__name__} g={g}")
+        fx = module(x)
+        for g in every_element(G, mode, dtype):
+            gx = act(rho_in, g, x)
+            assert_close_equivariant(module(gx), act(rho_out, g, fx), x, f"{module.__class__.__name__} g={g}",
+                                     rounding_error(module, [x, gx]))
 
 
-@given(groups_(), st.data(), dtypes)
+@dtypes
+@given(G=groups_(), data=st.data())
 def test_pointwise_nonlinearity(G, data, dtype):
     rho = data.draw(representations(G, permutation_only=True))
-    _check(PointwiseNonlinearity(rho, torch.nn.ELU()), rho, rho, data.draw(elements(G)), dtype)
+    _check(PointwiseNonlinearity(rho, torch.nn.ELU()), rho, rho, G, dtype)
 
 
-@given(groups_(), st.data(), dtypes)
+@dtypes
+@given(G=groups_(), data=st.data())
 def test_norm_nonlinearity(G, data, dtype):
     rho = data.draw(representations(G))
     module = NormNonlinearity(rho).to(dtype)
     _perturb(module)
-    _check(module, rho, rho, data.draw(elements(G)), dtype)
+    _check(module, rho, rho, G, dtype)
 
 
-@given(groups_(), st.data(), dtypes, MODES)
+@dtypes
+@MODES
+@given(G=groups_(), data=st.data())
 def test_layer_norm(G, data, dtype, mode):
     rho = data.draw(representations(G, permutation_only=(mode == "export")))
     module = EquivariantLayerNorm(rho).to(dtype)
     _perturb(module)
     f = in_mode(module, mode)
-    _check(f, rho, rho, data.draw(elements(G)), dtype)
+    _check(f, rho, rho, G, dtype, mode)
 
 
 def test_layer_norm_ties_gain_and_equals_layernorm_on_permutation_fields():
@@ -60,28 +71,32 @@ def test_layer_norm_ties_gain_and_equals_layernorm_on_permutation_fields():
         EquivariantLayerNorm(G.standard + G.regular).export()
 
 
-@given(groups_(), st.data(), dtypes)
+@dtypes
+@given(G=groups_(), data=st.data())
 def test_group_pooling_is_invariant(G, data, dtype):
     rho = G.regular * data.draw(st.integers(1, 4))
     reduce = data.draw(st.sampled_from(["max", "mean"]))
-    _check(GroupPooling(rho, reduce), rho, G.trivial * len(rho.components), data.draw(elements(G)), dtype)
+    _check(GroupPooling(rho, reduce), rho, G.trivial * len(rho.components), G, dtype)
 
 
-@given(groups_(), st.data(), dtypes)
+@dtypes
+@given(G=groups_(), data=st.data())
 def test_invariant_projection(G, data, dtype):
     rho = data.draw(representations(G)) + G.trivial
     proj = InvariantProjection(rho)
     assert proj.rho_out.dim == rho.multiplicities()[G.trivial]
-    _check(proj, rho, proj.rho_out, data.draw(elements(G)), dtype)
+    _check(proj, rho, proj.rho_out, G, dtype)
 
 
-@given(groups_(), st.data(), dtypes, MODES)
+@dtypes
+@MODES
+@given(G=groups_(), data=st.data())
 def test_mlp(G, data, dtype, mode):
     rho_in, rho_out = data.draw(representations(G)), data.draw(representations(G))
     mlp = EquivariantMLP(rho_in, rho_out, hidden=G.regular * 3, layers=data.draw(st.integers(0, 2))).to(dtype)
     _perturb(mlp)
     f = in_mode(mlp, mode)
-    _check(f, rho_in, rho_out, data.draw(elements(G)), dtype)
+    _check(f, rho_in, rho_out, G, dtype, mode)
 
 
 def test_mlp_export_identical_and_gradients_reach_every_parameter():

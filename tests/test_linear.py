@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from equinn import EquivariantConv1x1, EquivariantLinear, expand_once
 from groups import C, D, transform_image
-from strategies import MODES, act, assert_close_equivariant, dtypes, elements, groups_, image_groups, in_mode, representations
+from strategies import MODES, act, assert_close_equivariant, dtypes, every_element, groups_, image_groups, in_mode, representations
 
 
 def _randomise_bias(layer):
@@ -18,30 +18,34 @@ def _randomise_bias(layer):
             layer.bias_coefficients.normal_()
 
 
-@given(groups_(), st.data(), dtypes, MODES)
+@dtypes
+@MODES
+@given(G=groups_(), data=st.data())
 def test_linear_equivariance(G, data, dtype, mode):
     rho_in, rho_out = data.draw(representations(G)), data.draw(representations(G))
     layer = EquivariantLinear(rho_in, rho_out).to(dtype)
     _randomise_bias(layer)
     f = in_mode(layer, mode)
     x = torch.randn(7, rho_in.dim, dtype=dtype)
-    g = data.draw(elements(G))
     with torch.no_grad():
-        assert_close_equivariant(f(act(rho_in, g, x)), act(rho_out, g, f(x)), x, f"{rho_in}→{rho_out}, g={g}")
+        fx = f(x)
+        for g in every_element(G, mode, dtype):
+            assert_close_equivariant(f(act(rho_in, g, x)), act(rho_out, g, fx), x, f"{rho_in}→{rho_out}, g={g}")
 
 
-@given(image_groups(), st.data(), dtypes, MODES)
+@dtypes
+@MODES
+@given(G=image_groups(), data=st.data())
 def test_conv1x1_equivariance_moves_pixels_too(G, data, dtype, mode):
     rho_in, rho_out = data.draw(representations(G, max_components=3)), data.draw(representations(G, max_components=3))
     layer = EquivariantConv1x1(rho_in, rho_out).to(dtype)
     _randomise_bias(layer)
     f = in_mode(layer, mode)
     x = torch.randn(3, rho_in.dim, 6, 6, dtype=dtype)
-    g = data.draw(elements(G))
     with torch.no_grad():
-        lhs = f(transform_image(g, x, rho_in))
-        rhs = transform_image(g, f(x), rho_out)
-    assert_close_equivariant(lhs, rhs, x, f"g={g}")
+        fx = f(x)
+        for g in every_element(G, mode, dtype):
+            assert_close_equivariant(f(transform_image(g, x, rho_in)), transform_image(g, fx, rho_out), x, f"g={g}")
 
 
 @given(groups_(), st.data())
