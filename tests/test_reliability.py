@@ -115,3 +115,25 @@ def test_a_full_disk_stops_with_one_line_and_keeps_the_previous_checkpoint(tmp_p
     monkeypatch.setattr(torch, "save", original)
     assert train.main([*TINY, "task=cartpole_swingup", "steps=160", f"logdir={run}"]) == 0  # space freed: resumes
     assert _state(run)["counters"]["env_steps"] == 160
+
+
+def test_seeds_draw_different_exploration_noise(tmp_path, monkeypatch, capsys):
+    """The first exploring action's noise ε (a = μ + σ ε) differs between seeds 0 and 1 and repeats
+    for seed 0: each seed has its own torch noise stream through training."""
+    from dreamer.actor_critic import Actor
+
+    first, original = [], Actor.sample
+
+    def sample(self, feat, noise=None):
+        action = original(self, feat, noise)
+        mean, std = self(feat)
+        first.append(((action - mean) / std).detach())
+        return action
+
+    monkeypatch.setattr(Actor, "sample", sample)
+    eps = []
+    for i, seed in enumerate((0, 1, 0)):
+        first.clear()
+        assert train.main([*TINY, "task=cartpole_swingup", "steps=72", f"seed={seed}", f"logdir={tmp_path / str(i)}"]) == 0
+        eps.append(first[0])
+    assert not torch.allclose(eps[0], eps[1]) and torch.allclose(eps[0], eps[2])
