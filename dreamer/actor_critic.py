@@ -85,7 +85,7 @@ def lambda_returns(reward, cont, value, gamma: float, lam: float, restart=None) 
     leads there from s_t, and R_t = v_t."""
     returns = [value[-1]]
     for t in reversed(range(len(value) - 1)):
-        step = reward[t + 1] + gamma * cont[t + 1] * ((1 - lam) * value[t + 1] + lam * returns[-1])
+        step = reward[t + 1] + gamma * cont[t + 1] * ((1 - lam) * value[t + 1] + lam * returns[-1])  # eq. (1)
         returns.append(step if restart is None else torch.where(restart[t + 1].bool(), value[t], step))
     return torch.stack(returns[::-1][:-1])
 
@@ -93,7 +93,7 @@ def lambda_returns(reward, cont, value, gamma: float, lam: float, restart=None) 
 def actor_loss(logp, advantage, entropy, weight, eta: float, backprop: bool) -> torch.Tensor:
     """−E[w_t (J_t + η H_t)] (eq. 2): J_t = log π(a_t|s_t) sg(A_t) (REINFORCE) or A_t itself (backprop)."""
     objective = advantage if backprop else logp * advantage.detach()
-    return -(weight * (objective + eta * entropy)).mean()
+    return -(weight * (objective + eta * entropy)).mean()  # eq. (2)
 
 
 def return_range(returns: torch.Tensor) -> torch.Tensor:
@@ -170,7 +170,7 @@ class ActorCritic(nn.Module):
 
         feat, returns = feat.detach(), returns.detach()
         critic = self.critic(feat[:-1])
-        critic_loss = -(weight * critic.log_prob(returns)).mean()
+        critic_loss = -(weight * critic.log_prob(returns)).mean()  # eq. (1)
         metrics = {}
         if c.slowreg:
             with torch.no_grad():

@@ -83,7 +83,7 @@ class Agent(nn.Module):
     def parameter_counts(self) -> dict[str, int]:
         """Weights per module, as in the paper's table 1."""
         count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
-        return {"model": count(self.world_model), "actor": count(self.actor_critic.actor),
+        return {"model": count(self.world_model), "actor": count(self.actor_critic.actor),  # table 1
                 "critic": count(self.actor_critic.critic)}
 
     @staticmethod
@@ -135,7 +135,7 @@ class Agent(nn.Module):
 
     def train_step(self, batch: dict) -> dict:
         """Algorithm 1's update: fit the world model, then the actor and critic on its rollouts."""
-        metrics, post = self.train_world_model(batch)
+        metrics, post = self.train_world_model(batch)  # alg. 1
         metrics.update(self.train_actor_critic(post.detach(), batch))
         finite = [metrics.pop(f"finite/{part}") for part in ("world_model", "actor", "critic")]
         metrics["skipped"] = 3 - sum(finite)  # optimiser steps dropped for a non-finite loss or gradient

@@ -90,7 +90,7 @@ class RSSM(nn.Module):
     def _gaussian(self, out: torch.Tensor, noise: torch.Tensor | None):
         # softplus acts pointwise on regular fields, so the std is in ρ_r like the mean (eq. 6)
         mean, std = out.chunk(2, -1)
-        std = F.softplus(std) + self.min_std
+        std = F.softplus(std) + self.min_std  # eq. (6)
         return (mean if noise is None else mean + std * noise.to(mean.dtype)), mean, std
 
     def _gru_input(self, z: torch.Tensor, action_part: torch.Tensor) -> torch.Tensor:

@@ -344,7 +344,7 @@ def train(cfg: TrainConfig) -> dict:
     reward, terminated, first, episode_return = 0.0, False, True, 0.0
     last = {"train/return": float("nan"), "eval/return": float("nan")}
     train_metrics, start, start_updates = {}, time.perf_counter(), counters["updates"]
-    while counters["env_steps"] < cfg.steps:
+    while counters["env_steps"] < cfg.steps:  # alg. 1
         x = setup.observe(obs)  # the encoder's only run on this observation
         replay.add({**x, "action": actor.prev_action, "reward": reward, "cont": 0.0 if terminated else 1.0,
                     "is_first": first})

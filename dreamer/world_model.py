@@ -53,7 +53,7 @@ class EmbeddingPrediction(nn.Module):
 
     def _error(self, pred: torch.Tensor, embed: torch.Tensor) -> torch.Tensor:
         d = self.image_dim
-        loss = 1 - F.cosine_similarity(pred[..., :d], embed[..., :d], dim=-1)
+        loss = 1 - F.cosine_similarity(pred[..., :d], embed[..., :d], dim=-1)  # eq. (7)
         if self.vectors:
             loss = loss + (pred[..., d:] - embed[..., d:]).pow(2).sum(-1)
         return loss
@@ -166,7 +166,7 @@ class WorldModel(nn.Module):
         kl_rep = gaussian_kl(post.mean, post.std, prior.mean.detach(), prior.std.detach())
         terms = {
             "obs": c.beta_pred * self.obs_model.loss(feat, tm, embed),
-            "reward": c.beta_pred * -TwoHot(self.reward_head(feat)).log_prob(wide(tm["reward"])),
+            "reward": c.beta_pred * -TwoHot(self.reward_head(feat)).log_prob(wide(tm["reward"])),  # eq. (7)
             "cont": c.beta_pred * -bernoulli_log_prob(self.cont_head(feat)[..., 0], wide(tm["cont"])),
             "dyn": c.beta_dyn * kl_dyn.clamp(min=c.free_nats),
             "rep": c.beta_rep * kl_rep.clamp(min=c.free_nats),

@@ -68,7 +68,7 @@ class EquivariantGRUCell(nn.Module):
             n = i_n.add(h_n.mul_(r)).tanh_()
         # z is the weight of h (PyTorch's gate), so u = 1 − z = σ(−z_pre) gets the bias with a minus
         z = (z.sub_(self.update_bias) if self.update_bias else z).sigmoid_()
-        return (h.to(n.dtype) - n).mul_(z).add_(n)  # the state stays in the gates' dtype under autocast
+        return (h.to(n.dtype) - n).mul_(z).add_(n)  # eq. (13); the state stays in the gates' dtype under autocast
 
     @torch.no_grad()
     def export(self) -> nn.GRUCell:
