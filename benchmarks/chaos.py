@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import machine, write_report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-STEPS, INTERVAL, CAPACITY = 4000, 160, 300
+STEPS, INTERVAL, CAPACITY = 16000, 160, 300
 SETTINGS = ("task=cartpole_swingup prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 "
             f"eval_every=100000 eval_episodes=0 checkpoint_every={INTERVAL} log_every=40 capacity={CAPACITY} threads=1 "
             "progress=false model.units=16 model.deter=8 model.stoch=4 model.horizon=3 model.reward_bins=11 "
