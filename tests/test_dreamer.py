@@ -26,7 +26,13 @@ SYMMETRIES = {
     "manipulation C_4": MANIPULATION,
 }
 EMBED_FIELDS = 3
-SMALL = ModelConfig(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
+SIZES = dict(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
+SMALL = ModelConfig(**SIZES)
+
+
+def small(cfg: ModelConfig) -> ModelConfig:
+    """``cfg`` at the test sizes."""
+    return cfg.replace(**SIZES)
 RTOL = 1e-5  # float32, whole model: several layers of rounding at width ≤ 64
 # bfloat16 (unit roundoff u = 2^-8): an equivariant layer under autocast rounds its input and its
 # output once each, so g·x and x differ by at most 2u per layer where ρ(g) is not a signed
@@ -145,6 +151,45 @@ def test_heads_actor_and_critic(name):
                    f"embedding predictor, g={g}")
 
 
+def _losses(agent, batch, post_noise, imag_noise):
+    """World-model, actor and critic loss of a batch under the agent's precision, each with the scale
+    its rounding is relative to: the actor loss is a mean of log π · advantage (REINFORCE) or of
+    advantages (backprop), differences of returns that the randomised heads here make ~1e7, so its
+    rounding scales with its terms, not with the mean itself (a small difference of large terms)."""
+    wm, ac = agent.world_model, agent.actor_critic
+    ac.return_scale.fill_(1.0)
+    with agent.autocast():
+        wm_loss, _, post = wm.loss(batch, noise=post_noise)
+        replay = {"feat": post.feat, **{k: batch[k].transpose(0, 1).float() for k in ("reward", "cont", "is_first")}}
+        actor_loss, critic_loss, metrics = ac.loss(wm, post.flatten(), noise=imag_noise, replay=replay)
+    assert all(x.dtype == torch.float32 for x in (wm_loss, actor_loss, critic_loss))  # losses in float32
+    scale = metrics["advantage_abs"].item()
+    if agent.cfg.actor_grad == "reinforce":
+        scale *= metrics["logp_abs"].item()
+    return {"world model": (wm_loss.detach(), 0.0), "actor": (actor_loss.detach(), scale),
+            "critic": (critic_loss.detach(), 0.0)}
+
+
+def _assert_losses_invariant(agent, batch, rtol, what="", vector=False):
+    """Each loss of the transformed batch (and transformed noise) equals the original's within its own
+    bound; with ``vector`` the three together within the bound of their vector too."""
+    rssm = agent.world_model.rssm
+    B, T = batch["reward"].shape
+    H, N = agent.cfg.horizon, B * T
+    noise = torch.randn(T, B, rssm.rho_stoch.dim)
+    ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim), "action": torch.randn(H, N, rssm.rho_action.dim)}
+    ref = _losses(agent, batch, noise, ac_noise)
+    for g in agent.symmetry.group.elements:
+        moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
+                       "action": _act(rssm.rho_action, g, ac_noise["action"])}
+        moved = _losses(agent, _transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise)
+        for key, (value, scale) in ref.items():
+            _close(moved[key][0], value, f"{what}{key} loss, g={g}", rtol, scale)
+        if vector:  # the three together, as before: no loss may be further off than the vector bound allows
+            _close(torch.stack([v for v, _ in moved.values()]), torch.stack([v for v, _ in ref.values()]),
+                   f"{what}[world model, actor, critic] loss, g={g}", rtol)
+
+
 @pytest.mark.parametrize("name", SYMMETRIES)
 @pytest.mark.parametrize("product", ["dense", "fourier"])
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])
@@ -156,42 +201,12 @@ def test_total_loss_is_invariant(name, product, precision, block_product):
     block_product("always" if product == "fourier" else "never")
     agent = _agent(name)
     agent.compute_dtype = getattr(torch, precision)
-    rtol = RTOL if precision == "float32" else BF16_RTOL
-    wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
     batch = _batch(agent, B=8, T=64)  # 512 rows: the layers out of regular fields take their large-batch path
-    B, T = batch["reward"].shape
-    H, N = agent.cfg.horizon, B * T
-    noise = torch.randn(T, B, rssm.rho_stoch.dim)
-    ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim), "action": torch.randn(H, N, rssm.rho_action.dim)}
-
-    def losses(b, post_noise, imag_noise):
-        ac.return_scale.fill_(1.0)
-        with agent.autocast():
-            wm_loss, _, post = wm.loss(b, noise=post_noise)
-            actor_loss, critic_loss, metrics = ac.loss(wm, post.flatten(), noise=imag_noise)
-        assert all(x.dtype == torch.float32 for x in (wm_loss, actor_loss, critic_loss))  # losses in float32
-        # The actor loss is a mean of log π · advantage, advantages being differences of returns that
-        # the randomised heads here make ~1e7: its rounding scales with its terms, E|log π|·E|adv|,
-        # not with the mean itself (a small difference of large terms).
-        term_scale = (metrics["logp_abs"] * metrics["advantage_abs"]).item()
-        return {"world model": (wm_loss.detach(), 0.0), "actor": (actor_loss.detach(), term_scale),
-                "critic": (critic_loss.detach(), 0.0)}
-
     calls = []
     original = FourierProduct.apply
     with mock.patch.object(FourierProduct, "apply", lambda *a: calls.append(1) or original(*a)):
-        ref = losses(batch, noise, ac_noise)
-    G = agent.symmetry.group
-    assert bool(calls) == (product == "fourier" and G.order > 1)  # the block-diagonal path ran
-    for g in agent.symmetry.group.elements:
-        moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
-                       "action": _act(rssm.rho_action, g, ac_noise["action"])}
-        moved = losses(_transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise)
-        for key, (value, scale) in ref.items():
-            _close(moved[key][0], value, f"{key} loss, g={g}", rtol, scale)
-        # and the three together, as before: no loss may be further off than the vector bound allows
-        _close(torch.stack([v for v, _ in moved.values()]), torch.stack([v for v, _ in ref.values()]),
-               f"[world model, actor, critic] loss, g={g}", rtol)
+        _assert_losses_invariant(agent, batch, RTOL if precision == "float32" else BF16_RTOL, vector=True)
+    assert bool(calls) == (product == "fourier" and agent.symmetry.group.order > 1)  # the block-diagonal path ran
 
 
 @pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
@@ -265,30 +280,5 @@ def test_imagined_dynamics_see_actions_clipped_like_the_environment():
 def test_total_loss_is_invariant_for_every_recipe(name, recipe_name):
     """Each recipe's losses (its GRU cell, critic targets, slowreg, repval, backprop actor) of a
     transformed batch equal the original's, in float32 to rounding."""
-    sizes = {k: getattr(SMALL, k) for k in ("units", "deter", "stoch", "reward_bins", "horizon", "cnn_depth")}
-    agent = _agent(name, cfg=recipe(recipe_name).replace(**sizes))
-    wm, ac, rssm = agent.world_model, agent.actor_critic, agent.world_model.rssm
-    batch = _batch(agent)
-    B, T = batch["reward"].shape
-    H, N = agent.cfg.horizon, B * T
-    noise = torch.randn(T, B, rssm.rho_stoch.dim)
-    ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim), "action": torch.randn(H, N, rssm.rho_action.dim)}
-
-    def losses(b, post_noise, imag_noise):
-        ac.return_scale.fill_(1.0)
-        wm_loss, _, post = wm.loss(b, noise=post_noise)
-        replay = {"feat": post.feat, **{k: b[k].transpose(0, 1).float() for k in ("reward", "cont", "is_first")}}
-        actor_loss, critic_loss, metrics = ac.loss(wm, post.flatten(), noise=imag_noise, replay=replay)
-        # the REINFORCE actor loss is a small mean of large terms (see test_total_loss_is_invariant)
-        scale = (metrics["logp_abs"] * metrics["advantage_abs"]).item() if agent.cfg.actor_grad == "reinforce" else \
-            metrics["advantage_abs"].item()
-        return {"world model": (wm_loss.detach(), 0.0), "actor": (actor_loss.detach(), scale),
-                "critic": (critic_loss.detach(), 0.0)}
-
-    ref = losses(batch, noise, ac_noise)
-    for g in agent.symmetry.group.elements:
-        moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
-                       "action": _act(rssm.rho_action, g, ac_noise["action"])}
-        moved = losses(_transform_batch(agent, g, batch), _act(rssm.rho_stoch, g, noise), moved_noise)
-        for key, (value, scale) in ref.items():
-            _close(moved[key][0], value, f"{recipe_name}: {key} loss, g={g}", RTOL, scale)
+    agent = _agent(name, cfg=small(recipe(recipe_name)))
+    _assert_losses_invariant(agent, _batch(agent), RTOL, f"{recipe_name}: ")

@@ -14,7 +14,7 @@ from dreamer.distributions import TwoHot, gaussian_kl, symexp, symlog
 from equinn import EquivariantGRUCell
 from groups import D
 
-from test_dreamer import SMALL, SYMMETRIES, _agent, _batch
+from test_dreamer import SMALL, SYMMETRIES, _agent, _batch, small
 
 
 def test_lambda_returns_by_hand():
@@ -269,8 +269,7 @@ def test_recipes_are_valid_settings():
 
 @pytest.mark.parametrize("name", RECIPES)
 def test_one_update_of_every_recipe_is_finite(name):
-    small = {k: getattr(SMALL, k) for k in ("units", "deter", "stoch", "reward_bins", "horizon", "cnn_depth")}
-    cfg = recipe(name).replace(**small)
+    cfg = small(recipe(name))
     torch.manual_seed(0)
     agent = Agent("equidreamer", SYMMETRIES["reacher D_2"], cfg, embed_fields=3,
                   layout=_agent("reacher D_2").layout)
