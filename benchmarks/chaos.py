@@ -30,19 +30,21 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS, INTERVAL, CAPACITY = 16000, 160, 300
 SETTINGS = ("task=cartpole_swingup prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 "
-            f"eval_every=100000 eval_episodes=0 checkpoint_every={INTERVAL} log_every=40 capacity={CAPACITY} threads=1 "
+            f"eval_every=100000 eval_episodes=0 checkpoint_every={INTERVAL} log_every=40 capacity={CAPACITY} "
+            "threads=1 "
             "progress=false model.units=16 model.deter=8 model.stoch=4 model.horizon=3 model.reward_bins=11 "
             "encoder.weights=random").split()
 
 
 def _start(logdir: Path, log, steps: int) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "dreamer.train", *SETTINGS, f"steps={steps}", f"logdir={logdir}"], cwd=ROOT,
-                            stdout=log, stderr=log, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    return subprocess.Popen(
+        [sys.executable, "-m", "dreamer.train", *SETTINGS, f"steps={steps}", f"logdir={logdir}"], cwd=ROOT,
+        stdout=log, stderr=log, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
 
 
 def _writing(logdir: Path, since: float) -> bool:
@@ -93,7 +95,8 @@ def check(logdir: Path, furthest: int) -> dict:
     return {"checkpoint_step": at, "replay_total": total, "chunks": len(chunks), "lost": lost}
 
 
-def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS, window=(6.0, 20.0)) -> list[dict]:
+def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS,
+        window=(6.0, 20.0)) -> list[dict]:
     """``kills`` kills of a run of ``steps`` env steps, the random ones ``window`` seconds after a start."""
     from dreamer.storage import read_jsonl
 
@@ -105,13 +108,15 @@ def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS, win
         during_write = i % 2 == 1
         since = time.time()
         proc = _start(logdir, out, steps)
-        started, deadline = time.monotonic(), time.monotonic() + (60 if during_write else rng.uniform(*window))
+        started, deadline = (time.monotonic(),
+                             time.monotonic() + (60 if during_write else rng.uniform(*window)))
         while time.monotonic() < deadline and proc.poll() is None:
             if during_write and _writing(logdir, since):
                 break
             time.sleep(0.002 if during_write else 0.05)
         if proc.poll() is not None:
-            raise RuntimeError(f"the run ended before kill {i + 1} (exit {proc.returncode}); see {workdir / 'train.log'}")
+            raise RuntimeError(f"the run ended before kill {i + 1} (exit {proc.returncode}); "
+                               f"see {workdir / 'train.log'}")
         writing = _writing(logdir, since)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -139,7 +144,8 @@ def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS, win
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--kills", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "chaos.md")
@@ -150,17 +156,24 @@ def main() -> int:
         results = run(Path(tmp), args.kills, args.seed)
     ok = sum(r["ok"] for r in results)
     lines = [f"# Kill test — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine()}. Commit {code_version()}. Command: `python benchmarks/chaos.py --kills {args.kills} "
+             f"Machine: {machine()}. Commit {code_version()}. "
+             f"Command: `python benchmarks/chaos.py --kills {args.kills} "
              f"--seed {args.seed}`.",
-             f"Run: `python -m dreamer.train {' '.join(SETTINGS)} steps={STEPS}` (checkpoint every {INTERVAL} env steps, replay "
-             f"capacity {CAPACITY} agent steps), SIGKILLed {args.kills} times and resumed with the same command, "
-             f"then run to its end ({STEPS} env steps). Invariants checked after every kill: see the script's docstring.",
-             "", "| kill | when | alive (s) | furthest logged step | checkpoint step | replay steps | chunks on disk | "
-             "env steps lost | invariants |", "|---|---|---|---|---|---|---|---|---|"]
+             f"Run: `python -m dreamer.train {' '.join(SETTINGS)} steps={STEPS}` "
+             f"(checkpoint every {INTERVAL} env steps, replay "
+             f"capacity {CAPACITY} agent steps), SIGKILLed {args.kills} times "
+             "and resumed with the same command, "
+             f"then run to its end ({STEPS} env steps). "
+             "Invariants checked after every kill: see the script's docstring.",
+             "", "| kill | when | alive (s) | furthest logged step | checkpoint step | replay steps | "
+             "chunks on disk | env steps lost | invariants |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
-        lines.append(f"| {r['kill']} | {r['when']} | {r['alive_s']} | {r['furthest']} | {r.get('checkpoint_step')} | "
-                     f"{r.get('replay_total', '–')} | {r.get('chunks', '–')} | {r['lost']} | {'ok' if r['ok'] else 'FAILED: ' + r['problem']} |")
-    lines += ["", f"**{ok}/{len(results)} resumes kept every invariant**, and the run finished at {STEPS} env steps."]
+        lines.append(f"| {r['kill']} | {r['when']} | {r['alive_s']} | {r['furthest']} | "
+                     f"{r.get('checkpoint_step')} | "
+                     f"{r.get('replay_total', '–')} | {r.get('chunks', '–')} | {r['lost']} | "
+                     f"{'ok' if r['ok'] else 'FAILED: ' + r['problem']} |")
+    lines += ["", f"**{ok}/{len(results)} resumes kept every invariant**, "
+                  f"and the run finished at {STEPS} env steps."]
     write_report("\n".join(lines) + "\n", args.out)
     return 0 if ok == len(results) else 1
 

@@ -1,4 +1,4 @@
-"""Speed and pixel fidelity of the DMC pixel environments (issue 3 targets).
+"""Speed and pixel fidelity of the DMC pixel environments, against their speed targets.
 
     python benchmarks/dmc_speed.py            # prints the table, writes benchmarks/results/dmc_speed.md
 
@@ -39,7 +39,7 @@ from envs.dmc.equivariance import sample_states  # noqa: E402
 from envs.dmc.render import standard_frames  # noqa: E402
 
 REPEAT = 2
-TARGETS = {"cartpole_swingup": 250, "cup_catch": 100}  # env steps/s on the 2-core CPU (the issue)
+TARGETS = {"cartpole_swingup": 250, "cup_catch": 100}  # target env steps/s on the 2-core CPU
 # Cheaper renderings NOT used by default, measured so that their cost in pixels is known; each is
 # applied on top of the library's default rendering (mujoco.Renderer, offscreen buffer the frame's size).
 DEFAULT_SHADOW = envs.dmc.render.SHADOW_SIZE
@@ -153,19 +153,27 @@ def cut_costs(task: str, samples: int, rounds: int) -> dict[str, tuple[float, fl
     for name, (_, renderer, _) in variants.items():
         renderer.close()
         diff = np.abs(np.array(frames[name], np.int64) - reference)
-        out[name] = (1e3 * statistics.median(times[name]), float(diff.mean()), float(100 * (diff > 0).any(-1).mean()))
+        out[name] = (
+            1e3 * statistics.median(times[name]), float(diff.mean()), float(100 * (diff > 0).any(-1).mean())
+        )
     return out
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def arguments() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--agent-steps", type=int, default=100, help="agent steps per round")
     parser.add_argument("--samples", type=int, default=20, help="scenes for the pixel comparison")
     parser.add_argument("--shadow-size", type=int, default=envs.dmc.render.SHADOW_SIZE,
                         help="shadow map of the fast and exact envs (to weigh another default)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "dmc_speed.md")
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def main() -> int:
+    args = arguments()
     envs.dmc.render.SHADOW_SIZE = args.shadow_size
 
     tasks = dmc.PAPER_TASKS
@@ -180,10 +188,12 @@ def main() -> int:
     lines = [
         f"# DMC environments: speed and pixel fidelity — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{os.cpu_count()} cores', 'MUJOCO_GL=' + os.environ['MUJOCO_GL'])}. Command: `python benchmarks/dmc_speed.py --rounds {args.rounds} "
+        f"Machine: {machine(f'{os.cpu_count()} cores', 'MUJOCO_GL=' + os.environ['MUJOCO_GL'])}. "
+        f"Command: `python benchmarks/dmc_speed.py --rounds {args.rounds} "
         f"--agent-steps {args.agent_steps} --samples {args.samples} --shadow-size {args.shadow_size}`.",
         "",
-        f"Env steps/s with action repeat {REPEAT} and one 64×64 frame per agent step (median of {args.rounds} rounds "
+        f"Env steps/s with action repeat {REPEAT} and one 64×64 frame per agent step "
+        f"(median of {args.rounds} rounds "
         f"of {args.agent_steps} agent steps); first frame = construction + reset + first render.",
         "",
         "| task | standard (suite env + `physics.render`) | fast (default) | target | exact symmetry | "
@@ -206,10 +216,16 @@ def main() -> int:
         "",
         "| rendering | ms per frame | MAE | pixels changed |",
         "|---|---|---|---|",
-        *[f"| {name} | {ms:.2f} | {mae:.3f} | {changed:.2f} % |" for name, (ms, mae, changed) in cuts.items()],
+        *[
+            f"| {name} | {ms:.2f} | {mae:.3f} | {changed:.2f} % |"
+            for name, (ms, mae, changed) in cuts.items()
+        ],
         "",
         "All targets met." if ok else "Targets missed: " + ", ".join(
-            f"{task} ({fast[task][0]:.0f} < {target})" for task, target in TARGETS.items() if fast[task][0] < target),
+            f"{task} ({fast[task][0]:.0f} < {target})"
+            for task, target in TARGETS.items()
+            if fast[task][0] < target
+        ),
     ]
     write_report("\n".join(lines) + "\n", args.out)
     return 0 if ok else 1

@@ -19,14 +19,15 @@ from pathlib import Path
 
 import torch
 
-from dreamer import Agent
+from dreamer import AGENTS, Agent
 from dreamer.provenance import code_version
+from dreamer.resnet import ResNet18
 from envs.symmetry import Symmetry
 from equinn.fourier import block_product_choices
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, write_report  # noqa: E402
+from common import arguments, machine, write_report  # noqa: E402 - needs the sys.path entry above
 
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
@@ -61,7 +62,8 @@ def update_flops(agent: Agent, batch: dict) -> float:
 
 
 def gemm_rate(dtype: torch.dtype, rounds: int = 10) -> float:
-    """FLOP/s of this machine's dense product in ``dtype`` at the update's typical shape (16384 × 724 × 724)."""
+    """FLOP/s of this machine's dense product in ``dtype`` at the update's typical shape
+    (16384 × 724 × 724)."""
     x, w = torch.randn(16384, 724, dtype=dtype), torch.randn(724, 724, dtype=dtype)
     for _ in range(2):
         torch.nn.functional.linear(x, w)
@@ -86,6 +88,11 @@ def time_updates(agent: Agent, batch: dict, rounds: int) -> tuple[float, float]:
     return statistics.median(wm), statistics.median(ac)
 
 
+def resnet_embedding(kind: str, symmetry):
+    """The frozen ResNet-18 encoder's output representation for ``kind`` (512 regular fields)."""
+    return AGENTS[kind].symmetry(symmetry).group.regular * ResNet18.out_dim
+
+
 def main() -> int:
     args = arguments(__doc__, "dreamer_speed", rounds=5)
     rates = {dtype: gemm_rate(dtype) for dtype in PRECISIONS}
@@ -93,22 +100,27 @@ def main() -> int:
     for dtype in PRECISIONS:
         for name, kind, symmetry in CONTENDERS:
             torch.manual_seed(0)
-            agent = Agent(kind, symmetry, compute_dtype=dtype)
+            agent = Agent(kind, symmetry, rho_embed=resnet_embedding(kind, symmetry), compute_dtype=dtype)
             batch = batch_for(agent)
             wm, ac = time_updates(agent, batch, args.rounds)
             rows[name, dtype] = (wm, ac, update_flops(agent, batch))
-    label = lambda dtype: str(dtype).removeprefix("torch.")  # noqa: E731
+
+    def label(dtype):
+        return str(dtype).removeprefix("torch.")
+
     lines = [
         f"# EquiDreamer update cost — {datetime.date.today().isoformat()}",
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
         f"Code: {code_version()}. Command: `python benchmarks/dreamer_speed.py --rounds {args.rounds}` "
-        "(medians; batch 16 × 64, imagination 15 steps from 1024 states; glibc keeps freed memory, as in training).",
+        "(medians; batch 16 × 64, imagination 15 steps from 1024 states; "
+        "glibc keeps freed memory, as in training).",
         "",
         "Dense-product rate at 16384 × 724 × 724: " + ", ".join(
             f"{label(d)} {r / 1e9:.0f} GFLOP/s" for d, r in rates.items()) + ".",
         "",
-        "| model | precision | world model | actor-critic | total | GFLOP | floor | total / floor | / Dreamer+ |",
+        "| model | precision | world model | actor-critic | total | GFLOP | floor | total / floor | "
+        "/ Dreamer+ |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for dtype in PRECISIONS:
@@ -116,7 +128,8 @@ def main() -> int:
         for name, _, _ in CONTENDERS:
             wm, ac, flops = rows[name, dtype]
             floor = flops / rates[dtype]
-            lines.append(f"| {name} | {label(dtype)} | {wm:.3f} s | {ac:.3f} s | {wm + ac:.3f} s | {flops / 1e9:.0f} | "
+            lines.append(f"| {name} | {label(dtype)} | {wm:.3f} s | {ac:.3f} s | {wm + ac:.3f} s | "
+                         f"{flops / 1e9:.0f} | "
                          f"{floor:.3f} s | {(wm + ac) / floor:.1f}× | {(wm + ac) / base:.2f}× |")
     fourier = sorted(k for k, v in block_product_choices().items() if v)
     lines += [
@@ -129,19 +142,23 @@ def main() -> int:
         f"Layers that took the Fourier-basis product (`equinn.fourier`, measured here): "
         f"{'; '.join(fourier) if fourier else 'none — the dense product measured faster for every layer'}.",
         "",
-        "## Parameters per module (the paper's table 1)",
-        "",
-        "| agent | group | model | actor | critic |",
-        "|---|---|---|---|---|",
+        *parameter_table(),
     ]
-    for kind, sym in [("dreamerv3", CARTPOLE), ("dreamer_plus", CARTPOLE), ("equidreamer", CARTPOLE),
-                      ("equidreamer", REACHER), ("equidreamer", MANIPULATION)]:
-        agent = Agent(kind, sym)
-        c = agent.parameter_counts()
-        lines.append(f"| {kind} | {agent.symmetry.group} | {c['model'] / 1e6:.2f} M | {c['actor'] / 1e6:.2f} M | "
-                     f"{c['critic'] / 1e6:.2f} M |")
     write_report("\n".join(lines) + "\n", args.out)
     return 0
+
+
+def parameter_table() -> list[str]:
+    """Weights per module of each agent at the default sizes, as markdown lines."""
+    lines = ["## Parameters per module (the paper's table 1)", "",
+             "| agent | group | model | actor | critic |", "|---|---|---|---|---|"]
+    for kind, sym in [("dreamerv3", CARTPOLE), ("dreamer_plus", CARTPOLE), ("equidreamer", CARTPOLE),
+                      ("equidreamer", REACHER), ("equidreamer", MANIPULATION)]:
+        agent = Agent(kind, sym, rho_embed=resnet_embedding(kind, sym))
+        c = agent.parameter_counts()
+        lines.append(f"| {kind} | {agent.symmetry.group} | {c['model'] / 1e6:.2f} M | "
+                     f"{c['actor'] / 1e6:.2f} M | {c['critic'] / 1e6:.2f} M |")
+    return lines
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""What the frozen encoder knows, and what it costs (issue 6).
+"""What the frozen encoder knows, and what it costs.
 
     python benchmarks/encoder_probe.py        # writes benchmarks/results/encoder_probe.md
 
@@ -8,7 +8,8 @@ random-policy episodes (seeds 0–39) and scored (R²) on 20 other episodes (see
 weight source (the in-domain encoder pretrained on random-policy frames, and on drawn states).
 For cartpole also on upright-pole frames (drawn states with cos θ > 0.9), the states that earn
 reward and that a random policy almost never visits; the probe is refitted there, on other
-upright frames, since the question is whether the embedding separates those states at all. Many short episodes, because each reacher episode has its own target position.
+upright frames, since the question is whether the embedding separates those states at all. Many
+short episodes, because each reacher episode has its own target position.
 The in-domain encoder is pretrained on first use (cached afterwards). Cost: milliseconds per env
 step (one frame, all |G| views) for the order-2 and order-4 groups, at 64² and upsampled to 224².
 """
@@ -25,16 +26,18 @@ import numpy as np
 import torch
 
 import envs
-from dreamer.encoder import EncoderConfig, build_encoder, imagenet_weights
+from dreamer.config import EncoderConfig
+from dreamer.encoder import build_encoder, imagenet_weights
 from groups import D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
 
 # physical variables per task, from (physics state [qpos, qvel, act], info)
 VARIABLES = {
     "cartpole_swingup": {
-        "cart position": lambda s, i: s[0], "cos pole": lambda s, i: np.cos(s[1]), "sin pole": lambda s, i: np.sin(s[1]),
+        "cart position": lambda s, i: s[0],
+        "cos pole": lambda s, i: np.cos(s[1]), "sin pole": lambda s, i: np.sin(s[1]),
     },
     "reacher_easy": {
         "cos shoulder": lambda s, i: np.cos(s[0]), "sin shoulder": lambda s, i: np.sin(s[0]),
@@ -53,7 +56,8 @@ def collect(task: str, seeds, frames_per_seed: int):
         for _ in range(frames_per_seed):
             images.append(obs["image"])
             targets.append([f(info["physics_state"], info) for f in VARIABLES[task].values()])
-            obs, _, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+            obs, _, term, trunc, info = env.step(
+                rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
             if term or trunc:
                 obs, info = env.reset()
     env.close()
@@ -88,12 +92,15 @@ def ridge_r2(x_train, y_train, x_test, y_test) -> np.ndarray:
         pred = np.hstack([x, np.ones((len(x), 1))]) @ w
         return 1 - ((pred - y) ** 2).sum(0) / ((y - y.mean(0)) ** 2).sum(0)
 
-    lam = max([1e-1, 1e1, 1e3, 1e4], key=lambda l: r2(fit(x_train[:cut], y_train[:cut], l), x_train[cut:], y_train[cut:]).mean())
+    lam = max([1e-1, 1e1, 1e3, 1e4],
+              key=lambda penalty: r2(fit(x_train[:cut], y_train[:cut], penalty),
+                                     x_train[cut:], y_train[cut:]).mean())
     return r2(fit(x_train, y_train, lam), x_test, y_test)
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=60, help="frames per episode (from the start)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "encoder_probe.md")
@@ -106,10 +113,13 @@ def main() -> int:
                "in_domain (drawn states)": EncoderConfig(weights="in_domain", pretrain_source="states"),
                "random": EncoderConfig(weights="random")}
     lines = [f"# Encoder probe — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
-             f"Fit on {40 * args.frames} frames (episodes of seeds 0–39), R² on {20 * args.frames} held-out frames "
+             f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
+             f"Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
+             f"Fit on {40 * args.frames} frames (episodes of seeds 0–39), "
+             f"R² on {20 * args.frames} held-out frames "
              "(seeds 1000–1019).",
-             "" if have_imagenet else "ImageNet weights are not available on this machine (no file, no network): not probed.",
+             "" if have_imagenet else ("ImageNet weights are not available on this machine "
+                                       "(no file, no network): not probed."),
              ""]
     for task, names in VARIABLES.items():
         train_x, train_y = collect(task, range(40), args.frames)
@@ -127,13 +137,21 @@ def main() -> int:
             enc = build_encoder(cfg, group, task)
             r2 = list(ridge_r2(enc(train_x).numpy(), train_y, enc(test_x).numpy(), test_y))
             if upright:
-                r2 += list(ridge_r2(enc(up_train[0]).numpy(), up_train[1], enc(up_test[0]).numpy(), up_test[1]))
+                r2 += list(ridge_r2(enc(up_train[0]).numpy(), up_train[1],
+                                    enc(up_test[0]).numpy(), up_test[1]))
             lines.append(f"| {source} | " + " | ".join(f"{v:.3f}" for v in r2) + " |")
             print(lines[-1], flush=True)
         lines.append("")
 
-    lines += ["## Cost per env step (one frame through all |G| views, batch 1)", "",
-              "| group | 64×64 | upsampled to 224×224 |", "|---|---|---|"]
+    lines += cost_table()
+    write_report("\n".join(lines) + "\n", args.out)
+    return 0
+
+
+def cost_table() -> list[str]:
+    """Milliseconds per observation of the frame-averaged encoder, as markdown lines."""
+    lines = ["## Cost per env step (one frame through all |G| views, batch 1)", "",
+             "| group | 64×64 | upsampled to 224×224 |", "|---|---|---|"]
     frame = torch.randint(0, 256, (1, 3, 64, 64), dtype=torch.uint8)
     for group in (D(1), D(2)):
         row = []
@@ -147,8 +165,7 @@ def main() -> int:
                 times.append(time.perf_counter() - t)
             row.append(f"{statistics.median(times) * 1e3:.1f} ms")
         lines.append(f"| {group} (order {group.order}) | " + " | ".join(row) + " |")
-    write_report("\n".join(lines) + "\n", args.out)
-    return 0
+    return lines
 
 
 if __name__ == "__main__":

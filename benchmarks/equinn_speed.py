@@ -1,4 +1,4 @@
-"""Speed of the equivariant layers against plain torch on the same dimensions (issue 2 targets).
+"""Speed of the equivariant layers against plain torch on the same dimensions, against their targets.
 
     python benchmarks/equinn_speed.py            # prints the table, writes benchmarks/results/equinn_speed.md
 
@@ -73,7 +73,7 @@ def bench_fourier(rounds: int, dtype: torch.dtype):
         layer = EquivariantLinear(rho_in, rho_out)
         x = torch.randn(rows, rho_in.dim, requires_grad=True)
 
-        def step(mode):
+        def step(mode, layer=layer, x=x, rows=rows):
             def f():
                 previous = fourier.set_block_product(mode)
                 for _ in range(max(1, 16384 // rows)):  # the small batches over as many rows as the large
@@ -128,7 +128,9 @@ def main():
     (lin_e, lin_p), (ev_e, ev_p) = bench_linear(args.rounds)
     gru_e, gru_p = bench_gru(max(10, args.rounds // 3))
     warm, cold = bench_construction(args.rounds)
-    fourier = {dtype: bench_fourier(max(3, args.rounds // 12), dtype) for dtype in (torch.float32, torch.bfloat16)}
+    fourier = {
+        dtype: bench_fourier(max(3, args.rounds // 12), dtype) for dtype in (torch.float32, torch.bfloat16)
+    }
     rows = [
         ("EquivariantLinear D_4, 64 regular fields (512→512), batch 1024, forward+backward",
          f"{lin_e * 1e3:.2f} ms", f"{lin_p * 1e3:.2f} ms (nn.Linear)", lin_e / lin_p, "≤ 1.10×"),
@@ -141,7 +143,8 @@ def main():
     lines = [
         f"# equinn speed — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. Command: `python benchmarks/equinn_speed.py --rounds {args.rounds}`.",
+        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
+        f"Command: `python benchmarks/equinn_speed.py --rounds {args.rounds}`.",
         "",
         "| layer | equivariant | plain torch | ratio | target |",
         "|---|---|---|---|---|",
@@ -155,11 +158,18 @@ def main():
         "",
         "| layer | precision | Fourier basis | dense | ratio |",
         "|---|---|---|---|---|",
-        *[f"| {label} | {str(dtype).removeprefix('torch.')} | {e * 1e3:.1f} ms | {p * 1e3:.1f} ms | {e / p:.2f}× |"
-          for dtype, rows in fourier.items() for label, e, p in rows],
+        *[
+            f"| {label} | {str(dtype).removeprefix('torch.')} | {e * 1e3:.1f} ms | {p * 1e3:.1f} ms "
+            f"| {e / p:.2f}× |"
+            for dtype, rows in fourier.items()
+            for label, e, p in rows
+        ],
         "",
         "All targets met." if all(ok) else "Targets missed: " + ", ".join(
-            name for name, good in zip(["linear train", "linear eval", "GRU", "construction"], ok) if not good),
+            name
+            for name, good in zip(["linear train", "linear eval", "GRU", "construction"], ok)
+            if not good
+        ),
     ]
     write_report("\n".join(lines) + "\n", args.out)
     return 0 if all(ok) else 1

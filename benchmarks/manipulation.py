@@ -1,4 +1,4 @@
-"""The manipulation tasks (issue 4): env speed, scripted-expert success, and the C_4 symmetry audit.
+"""The manipulation tasks: env speed, scripted-expert success, and the C_4 symmetry audit.
 
     python benchmarks/manipulation.py       # prints the tables, writes benchmarks/results/manipulation.md
 
@@ -55,12 +55,14 @@ def expert_success(task: str, episodes: int) -> tuple[float, float]:
     for seed in range(episodes):
         env.reset(seed=seed)
         expert = experts.make(env, seed)
-        for t in range(env.max_steps):
+        length = 0
+        for _ in range(env.max_steps):
             _, reward, terminated, truncated, _ = env.step(expert())
+            length += 1
             if terminated or truncated:
                 break
         successes.append(reward == 1.0)
-        lengths.append(t + 1)
+        lengths.append(length)
     env.close()
     return float(np.mean(successes)), float(np.mean(lengths))
 
@@ -73,26 +75,40 @@ def pybullet_version() -> str:
 
 def markdown(rows: list[dict]) -> list[str]:
     keys = list(rows[0])
-    cell = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)
-    return ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys), *["| " + " | ".join(cell(r[k]) for k in keys) + " |" for r in rows]]
+
+    def cell(v):
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    return [
+        "| " + " | ".join(keys) + " |",
+        "|" + "---|" * len(keys),
+        *["| " + " | ".join(cell(r[k]) for k in keys) + " |" for r in rows],
+    ]
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--steps", type=int, default=3000, help="env steps timed per task")
     parser.add_argument("--episodes", type=int, default=100, help="seeded expert episodes per task")
     parser.add_argument("--samples", type=int, default=20, help="audit samples per task")
-    parser.add_argument("--audit-steps", type=int, default=100, help="audit rollout length (the CLI's default)")
+    parser.add_argument(
+        "--audit-steps", type=int, default=100, help="audit rollout length (the CLI's default)"
+    )
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "manipulation.md")
     args = parser.parse_args()
 
     command = "python benchmarks/manipulation.py" + "".join(
-        f" --{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out" and v != parser.get_default(k)
+        f" --{k.replace('_', '-')} {v}"
+        for k, v in vars(args).items()
+        if k != "out" and v != parser.get_default(k)
     )
     lines = [
         f"# Manipulation tasks — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(pybullet_version())}. Command: `{command}`. 64×64 depth images, action repeat 1, ≤ 100 steps an episode.",
+        f"Machine: {machine(pybullet_version())}. Command: `{command}`. "
+        "64×64 depth images, action repeat 1, ≤ 100 steps an episode.",
         "",
         "| task | env steps/s (random actions, resets included) | physics ms/step | render ms/frame | "
         f"expert success ({args.episodes} seeded episodes) | expert mean episode length |",
@@ -105,15 +121,22 @@ def main():
         ok &= rate >= 100 and success >= 0.9
         lines.append(f"| {task} | {rate:.0f} | {physics:.2f} | {render:.2f} | {success:.0%} | {length:.1f} |")
         print(lines[-1], flush=True)
-    lines += ["", "Targets: ≥ 100 env steps/s and ≥ 90 % expert success per task: " + ("met." if ok else "MISSED."), ""]
     lines += [
-        f"## Symmetry audit ({args.samples} samples, {args.audit_steps} steps; `python -m envs.audit task=NAME`)",
         "",
-        "Rotated scene vs rotated observation at t0, then rollouts from the rotated scene under rotated actions "
-        "(see envs/manipulation/equivariance.py).",
+        "Targets: ≥ 100 env steps/s and ≥ 90 % expert success per task: " + ("met." if ok else "MISSED."),
+        "",
+    ]
+    lines += [
+        f"## Symmetry audit ({args.samples} samples, {args.audit_steps} steps; "
+        "`python -m envs.audit task=NAME`)",
+        "",
+        "Rotated scene vs rotated observation at t0, then rollouts from the rotated scene under rotated "
+        "actions (see envs/manipulation/equivariance.py).",
     ]
     for task in manipulation.TASKS:
-        lines += ["", f"**{task}**", "", *markdown(manipulation.audit(task, args.samples, 0, args.audit_steps))]
+        lines += [
+            "", f"**{task}**", "", *markdown(manipulation.audit(task, args.samples, 0, args.audit_steps))
+        ]
     write_report("\n".join(lines) + "\n", args.out)
     return 0 if ok else 1
 

@@ -1,5 +1,5 @@
 """Does the exact-resume test catch a resume that forgets something? Each mutation deletes one
-restore line of ``dreamer/train.py`` (the model, the optimisers, the torch or numpy random state),
+restore line of ``dreamer/checkpoint.py`` (the model, the optimisers, the torch or numpy random state),
 runs ``tests/test_reliability.py::test_resume_at_an_episode_boundary_equals_the_uninterrupted_run``
 and expects it to fail; the file is restored afterwards, whatever happens.
 
@@ -12,27 +12,29 @@ import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from dreamer.provenance import code_version
 
-from dreamer.provenance import code_version  # noqa: E402
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST = "tests/test_reliability.py::test_resume_at_an_episode_boundary_equals_the_uninterrupted_run"
 RESTORES = {
-    "model": '        agent.load_state_dict(ckpt["agent"])\n',
-    "optimisers": '        for name, opt in agent.optimizers().items():\n            opt.load_state_dict(ckpt["optimizers"][name])\n',
-    "torch random state": '        torch.set_rng_state(ckpt["rng"]["torch"])\n',
-    "numpy random state": '        rng.bit_generator.state = ckpt["rng"]["numpy"]\n',
+    "model": '    agent.load_state_dict(ckpt["agent"])\n',
+    "optimisers": ('    for name, opt in agent.optimizers().items():\n'
+                   '        opt.load_state_dict(ckpt["optimizers"][name])\n'),
+    "torch random state": '    torch.set_rng_state(ckpt["rng"]["torch"])\n',
+    "numpy random state": '    rng.bit_generator.state = ckpt["rng"]["numpy"]\n',
 }
 
 
 def main() -> int:
-    path = ROOT / "dreamer" / "train.py"
+    path = ROOT / "dreamer" / "checkpoint.py"
     original = path.read_text()
     lines = [f"# Resume mutations — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine()}. Commit {code_version()}. Command: `python benchmarks/resume_mutations.py`.",
-             f"Each row deletes one restore line from `dreamer/train.py` and runs `{TEST}`.", "",
+             f"Machine: {machine()}. Commit {code_version()}. "
+             "Command: `python benchmarks/resume_mutations.py`.",
+             f"Each row deletes one restore line from `dreamer/checkpoint.py` and runs `{TEST}`.", "",
              "| restore line deleted | test | pytest says |", "|---|---|---|"]
     caught = 0
     try:

@@ -28,12 +28,14 @@ from pathlib import Path
 import torch
 
 from dreamer import agent as agent_module
+from dreamer import logger as logger_module
 from dreamer import replay as replay_module
+from dreamer import session as session_module
 from dreamer import train
 from dreamer.provenance import code_version
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
 
 PREFILL = 500  # env steps of random actions before the first update (the default is 5000)
 
@@ -70,53 +72,66 @@ class Attribution:
         return original
 
 
-def main() -> int:
+def arguments():
     import argparse
 
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="cartpole_swingup")
     parser.add_argument("--steps", type=int, default=1000, help="env steps after the prefill")
     parser.add_argument("--precision", default=None, help="train's precision (default: train's default)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "train_profile.md")
-    args = parser.parse_args()
+    return parser.parse_args()
 
-    prof = Attribution()
-    import envs
 
-    made = []
-    original_make = envs.make
+def instrument(prof: Attribution) -> list:
+    """Wrap the calls whose time is attributed; returns what to put back. The run's environment is
+    wrapped once the session is built (the encoder's pretraining, inside "build", steps it too)."""
+    original_init = session_module.Session.__init__
 
-    def make(*a, **k):  # the run's environments (not the encoder pretraining's): time steps and resets
-        env = original_make(*a, **k)
-        if not prof.stack:
-            prof.wrap(env, "step", "env"), prof.wrap(env, "reset", "env")
-        made.append(env)
-        return env
+    def init(self, *a, **k):
+        original_init(self, *a, **k)
+        prof.wrap(self.env, "step", "env"), prof.wrap(self.env, "reset", "env")
 
-    restore = []
+    session_module.Session.__init__ = init
+    restore = [(session_module.Session, "__init__", original_init)]
     for owner, name, category in [
-        (agent_module.Agent, "train_step", "update"), (train.Policy, "__call__", "act"),
-        (train.Setup, "observe", "encode"), (train.Setup, "__init__", "build"),
+        (agent_module.Agent, "train_step", "update"), (session_module.Policy, "__call__", "act"),
+        (session_module.Session, "observe", "encode"), (session_module.Session, "__init__", "build"),
         (replay_module.Replay, "add", "replay"), (replay_module.Replay, "sample", "replay"),
-        (replay_module.Replay, "checkpoint", "checkpoint"), (train.Logger, "write", "log"),
+        (replay_module.Replay, "prune", "checkpoint"), (logger_module.Logger, "write", "log"),
         (torch, "save", "checkpoint"),
     ]:
-        restore.append((owner, name, prof.wrap(owner, name, category)))
-    restore.append((train, "evaluate_policy", prof.wrap(train, "evaluate_policy", "evaluation", whole=True)))
-    envs.make = make
+        original = prof.wrap(owner, name, category)
+        if (owner, name) != (session_module.Session, "__init__"):
+            restore.append((owner, name, original))
+    restore.append((session_module.Session, "evaluate",
+                    prof.wrap(session_module.Session, "evaluate", "evaluation", whole=True)))
+    return restore
+
+
+def main() -> int:
+    args = arguments()
+    prof = Attribution()
+    restore = instrument(prof)
     try:
         with tempfile.TemporaryDirectory() as logdir, contextlib.redirect_stdout(sys.stderr):
             start = time.perf_counter()
-            result = train.train(train.parse([
+            result = train.Trainer(train.parse([
                 f"task={args.task}", f"steps={PREFILL + args.steps}", f"prefill={PREFILL}",
                 "eval_every=100000000", "checkpoint_every=100000000", "log_every=1000", "progress=false",
-                f"logdir={logdir}/run", *([f"precision={args.precision}"] if args.precision else [])]))
+                f"logdir={logdir}/run", *([f"precision={args.precision}"] if args.precision else [])])).run()
             wall = time.perf_counter() - start
             sitting = json.loads(Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1])
     finally:
-        envs.make = original_make
         for owner, name, original in restore:
             setattr(owner, name, original)
+    write_report(report(args, prof, result, wall, sitting), args.out)
+    return 0
+
+
+def report(args, prof: Attribution, result: dict, wall: float, sitting: dict) -> str:
+    """The measured attribution and its projection onto a full run at the defaults, as markdown."""
     loop = wall - prof.time["build"]
     prof.time["loop"] = loop - sum(v for k, v in prof.time.items() if k not in ("build", "loop"))
     updates, agent_steps = result["updates"], result["agent_steps"]
@@ -140,14 +155,17 @@ def main() -> int:
         f"# Where a training run's wall clock goes — {datetime.date.today().isoformat()}",
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}; precision "
-        f"{sitting['precision']}; code {code_version()}. Command: `python benchmarks/train_profile.py --task {args.task} "
-        f"--steps {args.steps}{f' --precision {args.precision}' if args.precision else ''}` ({PREFILL} env steps of prefill, then {args.steps} at train ratio 512: "
+        f"{sitting['precision']}; code {code_version()}. "
+        f"Command: `python benchmarks/train_profile.py --task {args.task} "
+        f"--steps {args.steps}{f' --precision {args.precision}' if args.precision else ''}` "
+        f"({PREFILL} env steps of prefill, then {args.steps} at train ratio 512: "
         f"{updates} updates, {agent_steps} agent steps, one evaluation of 5 episodes).",
         "",
         "| measured in this run | seconds | calls | per call |",
         "|---|---|---|---|",
-        *[f"| {k} | {v:.1f} | {prof.calls[k] or ''} | {v / prof.calls[k] * 1e3:.1f} ms |" if prof.calls[k] else
-          f"| {k} | {v:.1f} | | |" for k, v in sorted(prof.time.items())],
+        *[(f"| {k} | {v:.1f} | {prof.calls[k] or ''} | {v / prof.calls[k] * 1e3:.1f} ms |"
+           if prof.calls[k] else f"| {k} | {v:.1f} | | |")
+          for k, v in sorted(prof.time.items())],
         "",
         f"Projected onto a full run at the defaults (100k env steps, 5k prefill, ratio 512: "
         f"{(env_steps - 5000) / repeat * 512 / 1024:.0f} updates):",
@@ -159,8 +177,7 @@ def main() -> int:
         "",
         f"Non-update share: **{1 - full['update'] / total:.1%}** (target ≤ 10 %).",
     ]
-    write_report("\n".join(lines) + "\n", args.out)
-    return 0
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

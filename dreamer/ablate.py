@@ -1,10 +1,13 @@
-"""Learning A/B runs: ``python -m dreamer.ablate arms=defaults,critic seeds=0,1 out=results/ablation [train key=value …]``.
+"""Learning A/B runs:
+
+    python -m dreamer.ablate arms=defaults,critic seeds=0,1 out=results/ablation [train key=value …]
 
 Each arm is a set of ``dreamer.train`` overrides (:data:`ARMS`); every (arm, seed) is one ordinary
 training run in ``<out>/runs/<arm>-s<seed>``, so rerunning the same command resumes interrupted
-runs (a finished one resumes at its end and stops at once). Every other ``key=value`` goes to every run unchanged (the task,
-``steps``, ``train_ratio`` …) and is checked before any run starts. ``parallel`` runs that many at
-once, splitting the CPU threads between them. ``run=false`` only tabulates what the runs have.
+runs (a finished one resumes at its end and stops at once). Every other ``key=value`` goes to every
+run unchanged (the task, ``steps``, ``train_ratio`` …) and is checked before any run starts.
+``parallel`` runs that many at once, splitting the CPU threads between them. ``run=false`` only
+tabulates what the runs have.
 
 Writes ``<out>/ablation.md`` and ``ablation.csv``: per arm and seed the env steps reached, the
 evaluation return (policy mode) at the last evaluation, and the mean training-episode return over
@@ -22,17 +25,20 @@ import sys
 import time
 from pathlib import Path
 
-from envs import UserError
+import cli
+from cli import UserError
 
+from .config import AblateConfig
 from .provenance import code_version, machine
 from .report import read_metrics, read_sittings
-from .train import parse
+from . import train
 
-# The A/B arms of the learning issue, as changes to the defaults.
+# The arms of the learning A/B, as changes to the defaults.
 ARMS: dict[str, list[str]] = {
     "defaults": [],
     # DreamerV3's critic: online targets, slowreg towards a 0.02-rate EMA copy, and the 2024 repval
-    "critic": ["model.critic_target=online", "model.slowreg=1.0", "model.repval=0.3", "model.slow_critic=0.98"],
+    "critic": ["model.critic_target=online", "model.slowreg=1.0", "model.repval=0.3",
+               "model.slow_critic=0.98"],
     "backprop": ["model.actor_grad=backprop"],  # the 2023 DreamerV3's and the paper code's actor gradient
     "model_lr": ["model.model_lr=1e-4"],  # the paper code's world-model rate (table 2 says 1e-3)
     "gru_heads": ["model.gru_norm=true", "model.gru_update_bias=-1.0", "model.head_layers=2"],
@@ -41,39 +47,25 @@ ARMS: dict[str, list[str]] = {
     "paper_code": ["recipe=paper_code"],
     "dreamerv3_2024": ["recipe=dreamerv3_2024"],
 }
-KEYS = ("arms", "seeds", "out", "parallel", "run")
 LAST = 10_000  # env steps over which the training-episode return is averaged
 
 
-def _split(argv: list[str]) -> tuple[dict, list[str]]:
-    own, forwarded = {}, []
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise UserError(f"arguments are key=value, got {arg!r}")
-        if key in KEYS:
-            own[key] = value
-        elif key in ("seed", "logdir"):
-            raise UserError(f"{key} is set per run by the ablation; give seeds=… and out=…")
-        else:
-            forwarded.append(arg)
-    if "out" not in own:
-        raise UserError("give out=<folder>")
-    arms = own.get("arms", "defaults").split(",")
-    bad = [a for a in arms if a not in ARMS]
-    if bad:
-        raise UserError(f"unknown arm {bad[0]!r}; valid arms: {', '.join(ARMS)}")
+def parse(argv: list[str]) -> tuple[dict, list[str]]:
+    """The ablation's own settings (:class:`AblateConfig`) and the ``dreamer.train`` overrides."""
+    cfg, forwarded = cli.parse(argv, AblateConfig, required={"out": "<folder>"}, passthrough=True)
+    for arg in forwarded:
+        if arg.partition("=")[0] in ("seed", "logdir"):
+            raise UserError(f"{arg.partition('=')[0]} is set per run by the ablation; give seeds=… and out=…")
+    arms = cfg.arms.split(",")
+    for arm in arms:
+        cli.one_of("arm", arm, ARMS, "valid arms")
     try:
-        seeds = [int(s) for s in own.get("seeds", "0,1").split(",")]
-        parallel = int(own.get("parallel", "1"))
+        seeds = [int(s) for s in cfg.seeds.split(",")]
     except ValueError:
-        raise UserError("seeds are integers separated by commas, parallel an integer") from None
-    if parallel < 1:
-        raise UserError(f"parallel must be >= 1, got {parallel}")
-    if own.get("run", "true") not in ("true", "false"):
-        raise UserError(f"run must be true or false, got {own['run']!r}")
-    return {"arms": arms, "seeds": seeds, "out": Path(own["out"]), "parallel": parallel,
-            "run": own.get("run", "true") == "true"}, forwarded
+        raise UserError(f"seeds are integers separated by commas, got {cfg.seeds!r}") from None
+    cli.at_least(cfg, 1, ("parallel",))
+    options = {"arms": arms, "seeds": seeds, "out": Path(cfg.out), "parallel": cfg.parallel, "run": cfg.run}
+    return options, forwarded
 
 
 def commands(options: dict, forwarded: list[str]) -> dict[tuple[str, int], list[str]]:
@@ -85,7 +77,7 @@ def commands(options: dict, forwarded: list[str]) -> dict[tuple[str, int], list[
         for seed in options["seeds"]:
             args = [*ARMS[arm], *forwarded, *threads, f"seed={seed}", "progress=false",
                     f"logdir={options['out'] / 'runs' / f'{arm}-s{seed}'}"]
-            parse(args)  # a bad key fails here, before any run starts
+            train.parse(args)  # a bad key fails here, before any run starts
             runs[arm, seed] = args
     return runs
 
@@ -100,7 +92,8 @@ def launch(runs: dict, parallel: int) -> dict[tuple[str, int], int]:
             logdir.mkdir(parents=True, exist_ok=True)
             log = open(logdir / "train.log", "a")
             print(f"start {key[0]} seed {key[1]}: python -m dreamer.train {' '.join(args)}", file=sys.stderr)
-            active[key] = (subprocess.Popen([sys.executable, "-m", "dreamer.train", *args], stdout=log, stderr=log), log)
+            proc = subprocess.Popen([sys.executable, "-m", "dreamer.train", *args], stdout=log, stderr=log)
+            active[key] = (proc, log)
         finished = [k for k, (proc, _) in active.items() if proc.poll() is not None]
         if not finished:
             time.sleep(5)
@@ -124,8 +117,10 @@ def outcome(logdir: Path) -> dict | None:
     sittings = read_sittings(logdir)
     return {"env_steps": reached, "eval_return": evals[-1]["eval/return"] if evals else None,
             "eval_at": evals[-1]["env_steps"] if evals else None,
-            "train_return_last_10k": sum(train) / len(train) if train else None, "episodes_last_10k": len(train),
-            "code": sorted({s.get("code") or "?" for s in sittings}), "machine": sorted({s["machine"] for s in sittings}),
+            "train_return_last_10k": sum(train) / len(train) if train else None,
+            "episodes_last_10k": len(train),
+            "code": sorted({s.get("code") or "?" for s in sittings}),
+            "machine": sorted({s["machine"] for s in sittings}),
             "started": sittings[0]["started"] if sittings else None, "config": config, "rows": rows}
 
 
@@ -140,7 +135,8 @@ def _fmt(x):
 
 def tabulate(options: dict) -> dict:
     out = options["out"]
-    results = {(arm, seed): outcome(out / "runs" / f"{arm}-s{seed}") for arm in options["arms"] for seed in options["seeds"]}
+    results = {(arm, seed): outcome(out / "runs" / f"{arm}-s{seed}")
+               for arm in options["arms"] for seed in options["seeds"]}
     done = {k: v for k, v in results.items() if v is not None}
     if not done:
         raise UserError(f"no run in {out / 'runs'} has metrics yet")
@@ -148,10 +144,13 @@ def tabulate(options: dict) -> dict:
     lines = [
         f"# Learning A/B on {any_run['task']}: {', '.join(options['arms'])}",
         "",
-        f"Written {datetime.date.today().isoformat()} by `python -m dreamer.ablate` (commit {code_version()}) from "
-        f"the runs in `{out / 'runs'}`. Settings shared by every run: train ratio {any_run['train_ratio']:g}, "
+        f"Written {datetime.date.today().isoformat()} by `python -m dreamer.ablate` "
+        f"(commit {code_version()}) from "
+        f"the runs in `{out / 'runs'}`. Settings shared by every run: train ratio "
+        f"{any_run['train_ratio']:g}, "
         f"{any_run['steps']} env steps planned, precision {any_run['precision']}, action repeat "
-        f"{any_run['action_repeat']}, {any_run['eval_episodes']} evaluation episodes every {any_run['eval_every']} "
+        f"{any_run['action_repeat']}, {any_run['eval_episodes']} evaluation episodes every "
+        f"{any_run['eval_every']} "
         f"env steps. Eval: the policy's mode at the last evaluation; train: the mean return of the training "
         f"episodes (exploring policy) over the last {LAST} env steps reached, as DreamerV3 reports.",
         "",
@@ -169,7 +168,8 @@ def tabulate(options: dict) -> dict:
                          f"{_fmt(r['eval_return'])} | {_fmt(r['train_return_last_10k'])} |")
             rows.append([arm, seed, r["env_steps"], r["eval_return"], r["train_return_last_10k"]])
         got = [r for _, r in per_seed if r is not None]
-        lines.append(f"| **{arm}** | mean of {len(got)} | | | **{_fmt(_mean(r['eval_return'] for r in got))}** | "
+        lines.append(f"| **{arm}** | mean of {len(got)} | | | "
+                     f"**{_fmt(_mean(r['eval_return'] for r in got))}** | "
                      f"**{_fmt(_mean(r['train_return_last_10k'] for r in got))}** |")
     lines += ["", "Runs (commit, first start, machine, encoder):", ""]
     for (arm, seed), r in done.items():
@@ -184,7 +184,8 @@ def tabulate(options: dict) -> dict:
         w.writerow(["arm", "seed", "env_steps", "eval_return", "train_return_last_10k"])
         w.writerows(rows)
     _plot(options, results, out / "ablation.png")
-    return {f"{arm}-s{seed}": None if r is None else {k: r[k] for k in ("env_steps", "eval_return", "train_return_last_10k")}
+    keys = ("env_steps", "eval_return", "train_return_last_10k")
+    return {f"{arm}-s{seed}": None if r is None else {k: r[k] for k in keys}
             for (arm, seed), r in results.items()}
 
 
@@ -224,7 +225,7 @@ def _plot(options: dict, results: dict, path: Path) -> None:
 
 def main(argv: list[str]) -> int:
     try:
-        options, forwarded = _split(argv)
+        options, forwarded = parse(argv)
         runs = commands(options, forwarded)
         codes = launch(runs, options["parallel"]) if options["run"] else {}
         table = tabulate(options)

@@ -35,10 +35,12 @@ from groups import Representation
 from .config import ModelConfig
 from .distributions import TwoHot, gaussian_entropy, gaussian_log_prob, wide
 from .rssm import State
+from .spaces import Spaces
 
 
 class Actor(nn.Module):
-    def __init__(self, rho_feat: Representation, rho_action: Representation, rho_hidden: Representation, cfg: ModelConfig):
+    def __init__(self, rho_feat: Representation, rho_action: Representation, rho_hidden: Representation,
+                 cfg: ModelConfig):
         super().__init__()
         if not rho_action.is_monomial:
             raise ValueError(
@@ -47,7 +49,8 @@ class Actor(nn.Module):
             )
         self.rho_action = rho_action
         n_fields = len(rho_action.components)
-        self.net = EquivariantMLP(rho_feat, rho_action + rho_action.group.trivial * n_fields, rho_hidden, cfg.mlp_layers)
+        rho_out = rho_action + rho_action.group.trivial * n_fields  # means, then one std per field
+        self.net = EquivariantMLP(rho_feat, rho_out, rho_hidden, cfg.mlp_layers)
         field_of = np.repeat(np.arange(n_fields), [c.dim for c in rho_action.components])
         self.register_buffer("field_of", torch.as_tensor(field_of), persistent=False)
         self.min_std, self.max_std = cfg.action_min_std, cfg.action_max_std
@@ -71,7 +74,8 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     def __init__(self, rho_feat: Representation, rho_hidden: Representation, cfg: ModelConfig):
         super().__init__()
-        self.net = EquivariantMLP(rho_feat, rho_feat.group.trivial * cfg.reward_bins, rho_hidden, cfg.mlp_layers, out_gain=0.0)
+        rho_bins = rho_feat.group.trivial * cfg.reward_bins
+        self.net = EquivariantMLP(rho_feat, rho_bins, rho_hidden, cfg.mlp_layers, out_gain=0.0)
 
     def forward(self, feat: torch.Tensor) -> TwoHot:
         return TwoHot(self.net(feat))
@@ -110,11 +114,11 @@ def clip_action(action: torch.Tensor) -> torch.Tensor:
 
 
 class ActorCritic(nn.Module):
-    def __init__(self, rho_feat: Representation, rho_action: Representation, rho_hidden: Representation, cfg: ModelConfig):
+    def __init__(self, spaces: Spaces, cfg: ModelConfig):
         super().__init__()
         self.cfg = cfg
-        self.actor = Actor(rho_feat, rho_action, rho_hidden, cfg)
-        self.critic = Critic(rho_feat, rho_hidden, cfg)
+        self.actor = Actor(spaces.rho_feat, spaces.rho_action, spaces.rho_hidden, cfg)
+        self.critic = Critic(spaces.rho_feat, spaces.rho_hidden, cfg)
         self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.register_buffer("return_scale", torch.ones(()))  # EMA of the 5–95 % return range
 
@@ -130,9 +134,43 @@ class ActorCritic(nn.Module):
 
         ``noise`` (optional, for exact tests) holds "latent" (H, N, ρ_z.dim) and "action" (H, N, ρ_a.dim).
         ``replay`` (needed when ``cfg.repval`` > 0) holds the replayed sequences that ``start`` is the
-        flattened (T, B) posterior of: "feat" (T, B, F), "reward", "cont" and "is_first" (T, B).
-        Updates the return-scale EMA as a side effect.
+        flattened (T, B) posterior of: "feat" (T, B, F), "reward", "cont" and "is_first" (T, B)
+        (:func:`dreamer.agent.replayed`). Updates the return-scale EMA as a side effect.
         """
+        c = self.cfg
+        roll = self.imagine(world_model, start, noise)
+        returns, value = roll["returns"], roll["value"]
+        with torch.no_grad():
+            cont = roll["cont"]
+            weight = torch.cumprod(torch.cat([torch.ones_like(cont[:1]), c.gamma * cont[1:-1]]), 0)
+            # a non-finite batch (its update is skipped) must not poison the scale of every later one
+            span = return_range(returns).to(self.return_scale)
+            updated = self.return_scale.lerp(span, 1 - c.return_decay)
+            self.return_scale.copy_(torch.where(torch.isfinite(span), updated, self.return_scale))
+        advantage = (returns - value[:-1]) / self.return_scale.clamp(min=1.0)
+        logp = gaussian_log_prob(roll["actions"], roll["mean"], roll["std"])
+        entropy = gaussian_entropy(roll["std"])
+        loss_actor = actor_loss(logp, advantage, entropy, weight, c.entropy, c.actor_grad == "backprop")
+        critic_loss, metrics = self.critic_loss(roll["feat"].detach(), returns.detach(), weight, replay)
+        with torch.no_grad():
+            e, d, std = roll["eps"], advantage.detach(), roll["std"].detach()
+            # the REINFORCE gradient on log σ is E[A (ε² − 1)]: its sign says whether σ grows or shrinks
+            std_drive = (weight * d * (e.pow(2) - 1).mean(-1)).mean()
+        metrics.update({
+            "loss/actor": loss_actor.detach(), "loss/critic": critic_loss.detach(),
+            "return": returns.detach().mean(), "return_scale": self.return_scale.clone(),
+            "entropy": entropy.mean().detach(), "imag_reward": roll["reward"][1:].detach().mean(),
+            "advantage_abs": d.abs().mean(), "logp_abs": logp.detach().abs().mean(),
+            "actor/std_mean": std.mean(), "actor/std_min": std.min(), "actor/std_drive": std_drive,
+            "critic/return_gap": (returns - value[:-1]).detach().mean(),
+            "critic/value": value[:-1].detach().mean(),
+        })
+        return loss_actor, critic_loss, metrics
+
+    def imagine(self, world_model, start: State, noise: dict | None) -> dict:
+        """The imagined rollout out of ``start`` under the actor, with rewards, continue probabilities,
+        target values v̄ and λ-returns (eq. 1); with a graph from the actor through the model for the
+        backprop actor gradient, without one for REINFORCE."""
         c = self.cfg
         backprop = c.actor_grad == "backprop"
         means, stds, eps, samples = [], [], [], []
@@ -152,30 +190,23 @@ class ActorCritic(nn.Module):
                 traj, _ = world_model.rssm.imagine(start.detach(), policy, c.horizon,
                                                    None if noise is None else noise["latent"])
             feat = traj.feat  # (H+1, N, F)
-            reward = world_model.reward(feat)
-            cont = world_model.cont(feat)
-            value = target_critic(feat).mean
+            reward, cont, value = world_model.reward(feat), world_model.cont(feat), target_critic(feat).mean
             returns = lambda_returns(reward, cont, value, c.gamma, c.lam)  # (H, N)
-        with torch.no_grad():
-            weight = torch.cumprod(torch.cat([torch.ones_like(cont[:1]), c.gamma * cont[1:-1]]), 0)
-            # a non-finite batch (its update is skipped) must not poison the scale of every later one
-            span = return_range(returns).to(self.return_scale)
-            self.return_scale.copy_(torch.where(torch.isfinite(span), self.return_scale.lerp(span, 1 - c.return_decay),
-                                                self.return_scale))
-        advantage = (returns - value[:-1]) / self.return_scale.clamp(min=1.0)
-        mean, std, actions = torch.stack(means), torch.stack(stds), torch.stack(samples)
-        logp = gaussian_log_prob(actions, mean, std)
-        entropy = gaussian_entropy(std)
-        loss_actor = actor_loss(logp, advantage, entropy, weight, c.entropy, backprop)
+        return {"feat": feat, "reward": reward, "cont": cont, "value": value, "returns": returns,
+                "mean": torch.stack(means), "std": torch.stack(stds), "eps": torch.stack(eps),
+                "actions": torch.stack(samples)}
 
-        feat, returns = feat.detach(), returns.detach()
+    def critic_loss(self, feat: torch.Tensor, returns: torch.Tensor, weight: torch.Tensor,
+                    replay: dict | None) -> tuple[torch.Tensor, dict]:
+        """−E[w log p_v(R | s)] on the imagined states (eq. 1), with the slowreg and repval terms."""
+        c = self.cfg
         critic = self.critic(feat[:-1])
-        critic_loss = -(weight * critic.log_prob(returns)).mean()  # eq. (1)
+        loss = -(weight * critic.log_prob(returns)).mean()  # eq. (1)
         metrics = {}
         if c.slowreg:
             with torch.no_grad():
                 slow = self.slow_critic(feat[:-1]).mean
-            critic_loss = critic_loss - c.slowreg * (weight * critic.log_prob(slow)).mean()
+            loss = loss - c.slowreg * (weight * critic.log_prob(slow)).mean()
         if c.repval:
             if replay is None:
                 raise ValueError("repval needs the replayed sequences (replay=…)")
@@ -186,20 +217,6 @@ class ActorCritic(nn.Module):
             real = 1.0 - restart[1:].float()  # a real step leads from s_t to s_{t+1}
             nll = -self.critic(replay["feat"][:-1].detach()).log_prob(replay_returns)
             repval = (real * nll).sum() / real.sum().clamp(min=1.0)
-            critic_loss = critic_loss + c.repval * repval
+            loss = loss + c.repval * repval
             metrics["loss/repval"] = repval.detach()
-
-        with torch.no_grad():
-            e, d = torch.stack(eps), advantage.detach()
-            # the REINFORCE gradient on log σ is E[A (ε² − 1)]: its sign says whether σ grows or shrinks
-            std_drive = (weight * d * (e.pow(2) - 1).mean(-1)).mean()
-            gap = (returns - value[:-1].detach()).mean()
-        metrics.update({
-            "loss/actor": loss_actor.detach(), "loss/critic": critic_loss.detach(),
-            "return": returns.mean(), "return_scale": self.return_scale.clone(), "entropy": entropy.mean().detach(),
-            "imag_reward": reward[1:].detach().mean(), "advantage_abs": advantage.detach().abs().mean(),
-            "logp_abs": logp.detach().abs().mean(), "actor/std_mean": std.detach().mean(),
-            "actor/std_min": std.detach().min(), "actor/std_drive": std_drive, "critic/return_gap": gap,
-            "critic/value": value[:-1].detach().mean(),
-        })
-        return loss_actor, critic_loss, metrics
+        return loss, metrics

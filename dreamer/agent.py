@@ -17,44 +17,47 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-import envs
 from envs.symmetry import Symmetry
-from groups import C
+from groups import Representation
 
 from .actor_critic import ActorCritic
 from .config import AGENTS, ModelConfig
-from .observations import DMC_PIXELS, IMAGE, ObservationLayout
+from .observations import DMC_PIXELS, ObservationLayout
 from .rssm import State
 from .runtime import autocast
-from .world_model import WorldModel
+from .spaces import Spaces
+from .world_model import EmbeddingPrediction, ImageReconstruction, WorldModel
 
 
 class Agent(nn.Module):
-    def __init__(self, kind: str, symmetry: Symmetry, cfg: ModelConfig = ModelConfig(),
-                 embed_fields: int = 512, layout: ObservationLayout = DMC_PIXELS,
+    """The ``kind`` of agent (a key of :data:`dreamer.config.AGENTS`) for a task with ``symmetry``.
+
+    The embedding agents predict the frozen encoder's embedding, whose representation ``rho_embed``
+    (the encoder's ``rho_out``, over the agent's group) they need; DreamerV3 reads the image."""
+
+    def __init__(self, kind: str, symmetry: Symmetry, cfg: ModelConfig | None = None,
+                 layout: ObservationLayout = DMC_PIXELS, rho_embed: Representation | None = None,
                  compute_dtype: torch.dtype = torch.float32):
         super().__init__()
-        self.compute_dtype = compute_dtype
         if kind not in AGENTS:
             raise ValueError(f"unknown agent {kind!r}; valid: {', '.join(AGENTS)}")
-        self.kind, self.cfg, self.layout = kind, cfg, layout
-        self.symmetry = symmetry if kind == "equidreamer" else symmetry.restrict(C(1))
-        G = self.symmetry.group
-        rho_action = self.symmetry.action
-        # every observation key but the image is a vector read with its declared representation
-        vectors = {k: rho for k, rho in self.symmetry.observation.items() if k != IMAGE}
-        if {k: rho.dim for k, rho in vectors.items()} != layout.vectors:
-            raise ValueError(f"the symmetry declares vectors {sorted(vectors)} but the observation layout has "
-                             f"{sorted(layout.vectors)} (sizes must match too)")
-        if kind == "dreamerv3":
-            self.world_model = WorldModel(G, rho_action, "image", cfg, image_shape=layout.image_shape, vectors=vectors)
+        cfg = ModelConfig() if cfg is None else cfg
+        spec = AGENTS[kind]
+        self.kind, self.cfg, self.layout, self.compute_dtype = kind, cfg, layout, compute_dtype
+        self.symmetry = spec.symmetry(symmetry)
+        spaces = Spaces.of(self.symmetry, cfg, layout)
+        if spec.observation == "embedding":
+            if rho_embed is None:
+                raise ValueError(f"the {kind} agent predicts an embedding: give its representation rho_embed")
+            obs_model = EmbeddingPrediction(spaces, rho_embed, cfg.mlp_layers)
         else:
-            self.world_model = WorldModel(G, rho_action, "embedding", cfg, rho_embed=G.regular * embed_fields,
-                                          vectors=vectors)
-        self.actor_critic = ActorCritic(self.world_model.rho_feat, rho_action, self.world_model.rho_hidden, cfg)
+            obs_model = ImageReconstruction(spaces, layout.image_shape, cfg.cnn_depth, cfg.mlp_layers)
+        self.world_model = WorldModel(spaces, obs_model, cfg)
+        self.actor_critic = ActorCritic(spaces, cfg)
         self.model_opt = torch.optim.Adam(self.world_model.parameters(), lr=cfg.model_lr, eps=cfg.model_eps)
-        self.actor_opt = torch.optim.Adam(self.actor_critic.actor.parameters(), lr=cfg.actor_lr, eps=cfg.ac_eps)
-        self.critic_opt = torch.optim.Adam(self.actor_critic.critic.parameters(), lr=cfg.critic_lr, eps=cfg.ac_eps)
+        ac = self.actor_critic
+        self.actor_opt = torch.optim.Adam(ac.actor.parameters(), lr=cfg.actor_lr, eps=cfg.ac_eps)
+        self.critic_opt = torch.optim.Adam(ac.critic.parameters(), lr=cfg.critic_lr, eps=cfg.ac_eps)
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"model": self.model_opt, "actor": self.actor_opt, "critic": self.critic_opt}
@@ -68,13 +71,15 @@ class Agent(nn.Module):
             explore: bool) -> tuple[torch.Tensor, State]:
         """One step of acting for a batch of envs: the posterior from (state, a_{t-1}, observation),
         then an action — sampled (``explore``) or the policy's mode. ``obs`` holds "embed" (B, ρ_e.dim)
-        or "image" (B, C, H, W) uint8, and any vectors (B, n); returns the action in [−1, 1] and the new state."""
+        or "image" (B, C, H, W) uint8, and any vectors (B, n); returns the action in [−1, 1] and the new
+        state."""
         step = {k: v[None] for k, v in obs.items()}  # a sequence of length 1
         with self.autocast():
             embed = self.world_model.obs_model.embed(step)
-            noise = None if explore else torch.zeros(1, *prev_action.shape[:1], self.world_model.rssm.rho_stoch.dim,
+            rssm = self.world_model.rssm
+            noise = None if explore else torch.zeros(1, *prev_action.shape[:1], rssm.rho_stoch.dim,
                                                       device=prev_action.device)
-            post = self.world_model.rssm.posterior(embed, prev_action[None], is_first[None], state, noise=noise)
+            post = rssm.posterior(embed, prev_action[None], is_first[None], state, noise=noise)
             state = State(post.h[-1], post.z[-1], post.mean[-1], post.std[-1])
             actor = self.actor_critic.actor
             action = actor.sample(state.feat) if explore else actor.mode(state.feat)
@@ -87,7 +92,8 @@ class Agent(nn.Module):
                 "critic": count(self.actor_critic.critic)}
 
     @staticmethod
-    def _step(opt: torch.optim.Optimizer, params, loss: torch.Tensor, clip: float) -> tuple[torch.Tensor, bool]:
+    def _step(opt: torch.optim.Optimizer, params, loss: torch.Tensor,
+              clip: float) -> tuple[torch.Tensor, bool]:
         """Clip and apply the gradients in ``params`` unless the loss or the gradient is NaN or infinite:
         then the step is skipped and nothing changes (one bad batch must not reach the weights or Adam's
         moments; the next update zeroes the gradients first)."""
@@ -114,10 +120,9 @@ class Agent(nn.Module):
 
     def train_actor_critic(self, post: State, batch: dict) -> dict:
         """One update from imagination out of every posterior state (T, B) of ``batch``."""
-        dtype = torch.promote_types(post.feat.dtype, torch.float32)
-        replay = {"feat": post.feat, **{k: batch[k].transpose(0, 1).to(dtype) for k in ("reward", "cont", "is_first")}}
         with self.autocast():
-            actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten(), replay=replay)
+            actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten(),
+                                                                      replay=replayed(post, batch))
         self.actor_opt.zero_grad(set_to_none=True)
         self.critic_opt.zero_grad(set_to_none=True)
         ac = self.actor_critic
@@ -142,14 +147,9 @@ class Agent(nn.Module):
         return metrics
 
 
-def make_agent(task: str, agent: str = "equidreamer", cfg: ModelConfig = ModelConfig(), embed_fields: int = 512,
-               compute_dtype: torch.dtype = torch.float32) -> Agent:
-    """The ``agent`` for a declared task: its group and action representation come from ``envs``."""
-    if agent not in AGENTS:
-        raise ValueError(f"unknown agent {agent!r}; valid: {', '.join(AGENTS)}")
-    env = envs.make(task)
-    try:
-        symmetry, layout = env.unwrapped.symmetry, ObservationLayout.of(env.observation_space)
-    finally:
-        env.close()
-    return Agent(agent, symmetry, cfg, embed_fields, layout, compute_dtype)
+def replayed(post: State, batch: dict) -> dict:
+    """The replayed sequences that the actor-critic's repval term reads: the posterior features
+    (T, B, F) of ``batch`` and its rewards, continue flags and episode starts, time-major."""
+    dtype = torch.promote_types(post.feat.dtype, torch.float32)
+    keys = ("reward", "cont", "is_first")
+    return {"feat": post.feat, **{k: batch[k].transpose(0, 1).to(dtype) for k in keys}}

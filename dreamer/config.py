@@ -1,4 +1,7 @@
-"""Hyperparameters. Defaults follow the paper's table 2 and, where it is silent, DreamerV3.
+"""Every setting of every command, as dataclasses: the agent (:class:`ModelConfig`), the frozen
+encoder (:class:`EncoderConfig`), training (:class:`TrainConfig`) and the other entry points. The
+command lines parse ``key=value`` into them with :func:`cli.parse`. Defaults follow the paper's
+table 2 and, where it is silent, DreamerV3; each field says where its value comes from.
 
 The settings where the paper's table 2, the paper's own code (aagha6/EquiDreamer, preset
 ``dmc_vision_equidreamer``, a fork of the 2023 DreamerV3) and the 2024 DreamerV3 differ are each a
@@ -9,18 +12,37 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Optional
 
-from groups import Group
+import cli
+from groups import C, Group
 
-AGENTS = ("equidreamer", "dreamer_plus", "dreamerv3")
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """What distinguishes the three agents (§5): the group their networks respect and what the world
+    model is taught to predict — the frozen encoder's ``"embedding"`` or the ``"image"``."""
+    equivariant: bool
+    observation: str
+
+    def symmetry(self, declared):
+        """The symmetry the agent respects: the task's own, or its restriction to C_1."""
+        return declared if self.equivariant else declared.restrict(C(1))
+
+
+AGENTS: dict[str, AgentSpec] = {
+    "equidreamer": AgentSpec(equivariant=True, observation="embedding"),
+    "dreamer_plus": AgentSpec(equivariant=False, observation="embedding"),  # the paper's ablation
+    "dreamerv3": AgentSpec(equivariant=False, observation="image"),  # CNN trained end to end
+}
 CRITIC_TARGETS = ("slow", "online")
 ACTOR_GRADS = ("reinforce", "backprop")
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    # sizes of the plain (C_1) model; equivariant models get fields(size) regular fields (see below)
+    # sizes of the plain (C_1) model; equivariant models get regular_fields(size) regular fields (see below)
     units: int = 512          # hidden units of every MLP
     deter: int = 256          # deterministic state h_t
     stoch: int = 32           # Gaussian stochastic state z_t
@@ -47,8 +69,10 @@ class ModelConfig:
     slow_critic: float = 0.99  # Polyak factor of the slow critic (table 2; DreamerV3's rate 0.02 is 0.98)
     # whose values enter the λ-returns and the advantage baseline: "slow" (table 2) or "online" (DreamerV3)
     critic_target: str = "slow"
-    slowreg: float = 0.0      # scale of −log p_v(v_slow(s)), pulling the critic to its slow copy (DreamerV3: 1)
-    repval: float = 0.0       # scale of the critic's loss on replayed states with real rewards (DreamerV3 2024: 0.3)
+    # scale of −log p_v(v_slow(s)), pulling the critic to its slow copy (DreamerV3: 1)
+    slowreg: float = 0.0
+    # scale of the critic's loss on replayed states with real rewards (DreamerV3 2024: 0.3)
+    repval: float = 0.0
     # how the actor's gradient is formed: "reinforce" (log π · advantage) or "backprop" (through the
     # imagined dynamics, rewards and values: the 2023 DreamerV3 and the paper's code, continuous actions)
     actor_grad: str = "reinforce"
@@ -79,7 +103,7 @@ class ModelConfig:
         return dataclasses.replace(self, **changes)
 
 
-def fields(size: int, group: Group) -> int:
+def regular_fields(size: int, group: Group) -> int:
     """Regular fields for a plain layer of ``size`` units: size/√|G|, so that the parameter count
     (fields² · |G| per layer) stays that of the plain model, as the paper's reference code does."""
     return max(1, round(size / math.sqrt(group.order)))
@@ -104,3 +128,158 @@ def recipe(name: str) -> ModelConfig:
     if name not in RECIPES:
         raise ValueError(f"unknown recipe {name!r}; valid: {', '.join(RECIPES)}")
     return ModelConfig().replace(**RECIPES[name])
+
+
+ENCODER_WEIGHTS = ("auto", "imagenet", "in_domain", "random")
+PRETRAIN_SOURCES = ("policy", "states")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """The frozen frame-averaged encoder Ψ (§4.1.1) and, for ``in_domain``, its pretraining."""
+    weights: str = "auto"      # auto | imagenet | in_domain | random (dreamer.encoder)
+    imagenet_path: Optional[str] = None  # a torchvision ResNet-18 state dict
+    resolution: int = 64       # ψ's input side; the paper's code upsampled to 224
+    cache_dir: str = "~/.cache/equidreamer/encoders"
+    # in-domain pretraining (dreamer.pretrain_encoder), autoencoding frames from a random "policy" or
+    # of "states" drawn across the task's state space (every joint over its range; DMC tasks)
+    pretrain_source: str = "policy"
+    pretrain_frames: int = 5000
+    pretrain_steps: int = 400
+    pretrain_batch: int = 32
+    pretrain_lr: float = 1e-3
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.weights not in ENCODER_WEIGHTS:
+            raise ValueError(f"unknown encoder weights {self.weights!r}; valid: {', '.join(ENCODER_WEIGHTS)}")
+        if self.pretrain_source not in PRETRAIN_SOURCES:
+            raise ValueError(f"unknown pretrain_source {self.pretrain_source!r}; "
+                             f"valid: {', '.join(PRETRAIN_SOURCES)}")
+
+    def pretrain_settings(self) -> dict:
+        """The settings that make an in-domain encoder (its cache key)."""
+        keys = ("resolution", "pretrain_frames", "pretrain_steps", "pretrain_batch", "pretrain_lr", "seed")
+        settings = {k: getattr(self, k) for k in keys}
+        # the default leaves the cache keys of earlier encoders as they were
+        if self.pretrain_source != "policy":
+            settings["pretrain_source"] = self.pretrain_source
+        return settings
+
+
+@dataclass
+class TrainConfig:
+    """``python -m dreamer.train``: algorithm 1's schedule, where it runs and what it logs.
+
+    Counting: ``steps`` are *environment* steps, the unit of the DMC "100k steps" benchmarks; an
+    agent (policy) step is ``action_repeat`` environment steps. ``train_ratio`` is DreamerV3's:
+    replayed steps per agent step, so 512 with batch 16 × 64 is one update every 2 agent steps
+    (≈ 25k updates per 100k environment steps at repeat 2)."""
+    task: str = "cartpole_swingup"
+    agent: str = "equidreamer"   # a key of AGENTS
+    seed: int = 0
+    steps: int = 100_000         # environment steps (action repeat included), the DMC benchmarks' unit
+    action_repeat: Optional[int] = None  # None: the task's own (DMC 2, manipulation 1)
+    prefill: int = 5_000         # environment steps of uniformly random actions before training
+    train_ratio: float = 512.0   # replayed steps per agent step (DreamerV3's name and default for DMC)
+    batch: int = 16              # sequences per update (table 2)
+    length: int = 64             # steps per sequence (table 2)
+    capacity: int = 500_000      # replay capacity in agent steps
+    eval_every: int = 10_000     # environment steps between evaluations
+    eval_episodes: int = 5
+    eval_video: bool = False     # a GIF of each evaluation's first episode in <logdir>/videos/
+    checkpoint_every: int = 10_000  # environment steps
+    log_every: int = 1_000       # environment steps
+    logdir: str = ""             # default runs/<task>-<agent>-<seed>
+    device: str = "auto"         # auto: cuda when available, else cpu
+    # float32 | bfloat16 | auto (bf16 where the device multiplies natively in it). float32 stays the
+    # default until a learning A/B shows that bf16 learns as float32 does.
+    precision: str = "float32"
+    threads: int = 2             # CPU threads for torch
+    progress: bool = True
+    # the model settings start from this recipe (RECIPES); model.* keys then override them
+    recipe: str = "paper_table2"
+    # gradient norm of each world-model loss term on the RSSM, at every log_every (5 extra backwards)
+    diagnose: bool = True
+    # an update whose loss or gradient is NaN or infinite is skipped (weights untouched) and counted;
+    # this many in a row stop the run, naming the last good checkpoint
+    max_nonfinite: int = 20
+    model: ModelConfig = field(default_factory=ModelConfig)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+
+    def __post_init__(self):
+        import envs
+
+        from .runtime import PRECISIONS
+
+        cli.one_of("agent", self.agent, AGENTS)
+        cli.one_of("recipe", self.recipe, RECIPES)
+        envs.family(self.task)  # names the valid tasks
+        if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
+            raise cli.UserError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
+        if self.precision not in PRECISIONS:
+            raise cli.UserError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        cli.at_least(self, 1, ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every",
+                               "log_every", "action_repeat", "max_nonfinite"))
+
+    def resolved(self) -> "TrainConfig":
+        """This config with ``action_repeat`` set to the task's own where it is None."""
+        if self.action_repeat is not None:
+            return self
+        import envs
+
+        return dataclasses.replace(self, action_repeat=envs.default_action_repeat(self.task))
+
+    @staticmethod
+    def from_dict(d: dict) -> "TrainConfig":
+        """The inverse of ``dataclasses.asdict`` (how checkpoints and config.json store it)."""
+        nested = {"model": ModelConfig(**d["model"]), "encoder": EncoderConfig(**d["encoder"])}
+        return TrainConfig(**{**d, **nested})
+
+
+@dataclass
+class EvaluateConfig:
+    """``python -m dreamer.evaluate``: a run's agent on fresh episodes."""
+    logdir: str = ""             # the run directory (its checkpoint.pt)
+    episodes: int = 5
+    seed: int = 0                # episode e starts from seed + e
+    device: str = "auto"
+    video: Optional[str] = None  # a GIF of the first episode at this path
+    values: bool = False         # also compare the critic and reward head with what the episodes gave
+
+
+@dataclass
+class ReportConfig:
+    """``python -m dreamer.report``: a run's curves and summary."""
+    logdir: str = ""
+    out: str = ""
+
+
+@dataclass
+class AblateConfig:
+    """``python -m dreamer.ablate``: the learning A/B (every other key goes to each training run)."""
+    arms: str = "defaults"       # comma-separated names of dreamer.ablate.ARMS
+    seeds: str = "0,1"           # comma-separated
+    out: str = ""                # the A/B folder: runs/<arm>-s<seed>, ablation.md/.csv/.png
+    parallel: int = 1            # runs at once (the CPU threads are split between them)
+    run: bool = True             # false: only tabulate what the runs have
+
+
+@dataclass
+class PretrainConfig:
+    """``python -m dreamer.pretrain_encoder``: the in-domain encoder of a task, into the cache."""
+    task: str = ""
+    frames: int = EncoderConfig.pretrain_frames
+    steps: int = EncoderConfig.pretrain_steps
+    batch: int = EncoderConfig.pretrain_batch
+    lr: float = EncoderConfig.pretrain_lr
+    source: str = EncoderConfig.pretrain_source
+    resolution: int = EncoderConfig.resolution
+    seed: int = EncoderConfig.seed
+    cache_dir: str = EncoderConfig.cache_dir
+
+    def encoder(self) -> EncoderConfig:
+        return EncoderConfig(weights="in_domain", resolution=self.resolution, cache_dir=self.cache_dir,
+                             pretrain_source=self.source, pretrain_frames=self.frames,
+                             pretrain_steps=self.steps, pretrain_batch=self.batch, pretrain_lr=self.lr,
+                             seed=self.seed)

@@ -4,7 +4,7 @@
 fields. ψ is frozen, so Ψ runs once per observation when it is collected (the replay stores the
 embedding) and never inside an update.
 
-Weight sources (``EncoderConfig.weights``):
+Weight sources (``EncoderConfig.weights``, :mod:`dreamer.config`):
 - ``imagenet``: a torchvision ResNet-18 ImageNet state dict — from ``imagenet_path``, else torch's hub
   cache (``$TORCH_HOME/hub/checkpoints/resnet18-f37072fd.pth``), else downloaded where the network
   allows;
@@ -18,75 +18,28 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import os
 import socket
 import sys
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
+from cli import UserError
 from equinn import FrameAveraging
 from groups import Group
 
-from .resnet import ResNet18
+from .config import EncoderConfig
+from . import pretrain_encoder
+from .resnet import ResNet18, Upsampled
 
-WEIGHTS = ("auto", "imagenet", "in_domain", "random")
-PRETRAIN_SOURCES = ("policy", "states")
 IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
 DOWNLOAD_TIMEOUT_S = 10
 
 
-class EncoderWeightsError(ValueError):
+class EncoderWeightsError(UserError):
     """A weights file that is missing, unreadable or not a ResNet-18 state dict."""
-
-
-@dataclass(frozen=True)
-class EncoderConfig:
-    weights: str = "auto"
-    imagenet_path: str | None = None
-    resolution: int = 64  # ψ's input side; the reference code upsampled to 224
-    cache_dir: str = "~/.cache/equidreamer/encoders"
-    # in-domain pretraining (dreamer.pretrain_encoder), autoencoding frames from a random "policy" or
-    # of "states" drawn across the task's state space (every joint over its range; DMC tasks)
-    pretrain_source: str = "policy"
-    pretrain_frames: int = 5000
-    pretrain_steps: int = 400
-    pretrain_batch: int = 32
-    pretrain_lr: float = 1e-3
-    seed: int = 0
-
-    def __post_init__(self):
-        if self.weights not in WEIGHTS:
-            raise ValueError(f"unknown encoder weights {self.weights!r}; valid: {', '.join(WEIGHTS)}")
-        if self.pretrain_source not in PRETRAIN_SOURCES:
-            raise ValueError(f"unknown pretrain_source {self.pretrain_source!r}; valid: {', '.join(PRETRAIN_SOURCES)}")
-
-    def pretrain_settings(self) -> dict:
-        keys = ("resolution", "pretrain_frames", "pretrain_steps", "pretrain_batch", "pretrain_lr", "seed")
-        settings = {k: asdict(self)[k] for k in keys}
-        if self.pretrain_source != "policy":  # the default leaves the cache keys of earlier encoders as they were
-            settings["pretrain_source"] = self.pretrain_source
-        return settings
-
-
-class Upsampled(nn.Module):
-    """ψ at ``resolution``: bilinear resize first (it commutes with flips and quarter turns); a
-    one-channel image (a depth map) is repeated to ψ's three channels, as ImageNet models read grey."""
-
-    def __init__(self, net: ResNet18, resolution: int):
-        super().__init__()
-        self.net, self.resolution = net, resolution
-
-    def forward(self, image: torch.Tensor) -> torch.Tensor:
-        if image.shape[-3] == 1:
-            image = image.expand(*image.shape[:-3], 3, *image.shape[-2:])
-        if image.shape[-1] != self.resolution:
-            image = F.interpolate(image, size=(self.resolution, self.resolution), mode="bilinear", align_corners=False)
-        return self.net(image)
 
 
 class FrozenEncoder(nn.Module):
@@ -137,7 +90,8 @@ def load_resnet_weights(path: str | os.PathLike) -> dict:
     if missing or unexpected or shapes:
         detail = "; ".join(
             f"{what}: {', '.join(keys[:3])}{' …' if len(keys) > 3 else ''}"
-            for what, keys in [("missing", missing), ("unexpected", unexpected), ("wrong shape", shapes)] if keys
+            for what, keys in [("missing", missing), ("unexpected", unexpected), ("wrong shape", shapes)]
+            if keys
         )
         raise EncoderWeightsError(f"{path} is not a torchvision ResNet-18 state dict ({detail})")
     return state
@@ -163,23 +117,20 @@ def imagenet_weights(cfg: EncoderConfig) -> tuple[dict | None, str]:
     return state, IMAGENET_URL
 
 
-def cache_path(cfg: EncoderConfig, task: str) -> Path:
-    settings = json.dumps({"task": task, **cfg.pretrain_settings()}, sort_keys=True)
-    digest = hashlib.sha1(settings.encode()).hexdigest()[:10]
-    return Path(cfg.cache_dir).expanduser() / f"{task}-{digest}.pt"
-
-
-def build_encoder(cfg: EncoderConfig, group: Group, task: str | None = None, log=None) -> FrozenEncoder:
-    """The frozen frame-averaged encoder for ``task`` under ``group`` (see the module docstring).
+def build_encoder(cfg: EncoderConfig, group: Group, task: str | None = None, env=None,
+                  log=None) -> FrozenEncoder:
+    """The frozen frame-averaged encoder for ``task`` under ``group`` (see the module docstring); an
+    in-domain encoder not yet in the cache is pretrained on frames of ``env`` (the run's environment;
+    default: one built for the purpose).
 
     Its random draws (initial weights, pretraining) come from ``cfg.seed`` on a forked generator:
     the caller's torch random stream — the run's seed — continues as if the encoder were not built."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
-        return _build_encoder(cfg, group, task, log or (lambda msg: print(msg, file=sys.stderr)))
+        return _build_encoder(cfg, group, task, env, log or (lambda msg: print(msg, file=sys.stderr)))
 
 
-def _build_encoder(cfg: EncoderConfig, group: Group, task: str | None, log) -> FrozenEncoder:
+def _build_encoder(cfg: EncoderConfig, group: Group, task: str | None, env, log) -> FrozenEncoder:
     net = ResNet18()
     source = cfg.weights
     if cfg.weights in ("auto", "imagenet"):
@@ -195,11 +146,9 @@ def _build_encoder(cfg: EncoderConfig, group: Group, task: str | None, log) -> F
     if source == "in_domain":
         if task is None:
             raise ValueError("the in-domain encoder needs a task")
-        from .pretrain_encoder import pretrain  # the simulator is imported only when needed
-
-        path = cache_path(cfg, task)
+        path = pretrain_encoder.cache_path(cfg, task)
         if not path.is_file():
-            pretrain(task, cfg, path, log=log)
+            pretrain_encoder.pretrain(task, cfg, path, env=env, log=log)
         net.load_state_dict(load_resnet_weights(path))
         return FrozenEncoder(net, group, cfg.resolution, f"in_domain ({path})")
     return FrozenEncoder(net, group, cfg.resolution, f"random (seed {cfg.seed})")

@@ -1,4 +1,9 @@
-"""``python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…] [values=true]``:
+"""Evaluation of a trained run:
+
+    python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]
+        [values=true]
+
+
 the trained agent of a run directory, E episodes with the policy's mode, returns printed as JSON;
 ``video=eval.gif`` also writes the first episode as a GIF (:mod:`dreamer.video`).
 
@@ -16,6 +21,7 @@ same h_t): a large difference between the two says the heads rely on the posteri
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -24,13 +30,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs import UserError, key_values
+import cli
+from cli import UserError
 
-from .encoder import EncoderWeightsError
+from . import checkpoint
+from .config import EvaluateConfig
 from .runtime import configure, resolve_device
-from .train import CHECKPOINT, Setup, evaluate_policy, load_checkpoint
+from .session import Session
 
-KEYS = ("logdir", "episodes", "seed", "device", "video", "values")
 TAIL = 0.05  # the largest share of the return-to-go that the time limit may cut off
 
 
@@ -68,14 +75,15 @@ def calibration(values: list[np.ndarray], predicted_rewards: list[np.ndarray], r
 
 def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None,
              values: bool = False) -> dict:
-    path = Path(logdir) / CHECKPOINT
+    path = Path(logdir) / checkpoint.CHECKPOINT
     if not path.is_file():
-        raise UserError(f"no checkpoint in {logdir} (expected {path}); train first with python -m dreamer.train")
-    ckpt = load_checkpoint(path)
+        raise UserError(f"no checkpoint in {logdir} (expected {path}); "
+                        "train first with python -m dreamer.train")
+    ckpt = checkpoint.load(path)
     cfg = ckpt["config"]
     configure(cfg.threads)
-    setup = Setup(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
-    agent = setup.agent
+    session = Session(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
+    agent = session.agent
     agent.load_state_dict(ckpt["agent"])
     feats, rewards = [[] for _ in range(episodes)], [[] for _ in range(episodes)]  # s_t and r_{t+1}
 
@@ -83,49 +91,46 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         feats[episode].append(state)
         rewards[episode].append(reward)
 
-    env = setup.make_env()
     try:
-        returns = evaluate_policy(setup, env, episodes, seed=seed, video=None if video is None else Path(video),
-                                  on_step=record if values else None)
+        returns = session.evaluate(episodes, seed=seed, video=None if video is None else Path(video),
+                                   on_step=record if values else None)
     finally:
-        env.close()
+        session.close()
     report = {"returns": returns, "mean": float(np.mean(returns)), "std": float(np.std(returns))}
     if video is not None:
         report["video"] = video
-    if values:  # the heads run once per episode, on all its states, after the episodes
-        generator = torch.Generator(device=setup.device).manual_seed(seed)
-        observed = [np.asarray(r) for r in rewards]
+    if values:
+        report.update(head_calibration(agent, feats, rewards, cfg.model.gamma, seed, session.device))
+    return report
 
-        def heads(feat):
-            with torch.no_grad(), agent.autocast():
-                v = [agent.actor_critic.critic(f).mean.double().cpu().numpy() for f in feat]
-                r_hat = [agent.world_model.reward(f).double().cpu().numpy() for f in feat]
-            return calibration(v, r_hat, observed, cfg.model.gamma)
 
-        states = [[torch.cat(t) for t in zip(*((s.h, s.mean, s.std) for s in episode))] for episode in feats]
-        report.update(heads([torch.cat([h, mean], -1) for h, mean, _ in states]))
-        noise = [torch.randn(mean.shape, generator=generator, device=mean.device) for _, mean, _ in states]
-        report["sampled"] = heads([torch.cat([h, mean + std * e], -1) for (h, mean, std), e in zip(states, noise)])
+def head_calibration(agent, feats: list[list], rewards: list[list], gamma: float, seed: int, device) -> dict:
+    """:func:`calibration` of the critic and reward head on the episodes' posterior states, on their
+    means and (``sampled``) on z drawn from each posterior; the heads run once per episode."""
+    generator = torch.Generator(device=device).manual_seed(seed)
+    observed = [np.asarray(r) for r in rewards]
+
+    def heads(feat):
+        with torch.no_grad(), agent.autocast():
+            v = [agent.actor_critic.critic(f).mean.double().cpu().numpy() for f in feat]
+            r_hat = [agent.world_model.reward(f).double().cpu().numpy() for f in feat]
+        return calibration(v, r_hat, observed, gamma)
+
+    states = [[torch.cat(t) for t in zip(*((s.h, s.mean, s.std) for s in episode))] for episode in feats]
+    report = heads([torch.cat([h, mean], -1) for h, mean, _ in states])
+    noise = [torch.randn(mean.shape, generator=generator, device=mean.device) for _, mean, _ in states]
+    sampled = [torch.cat([h, mean + std * e], -1) for (h, mean, std), e in zip(states, noise)]
+    report["sampled"] = heads(sampled)
     return report
 
 
 def main(argv: list[str]) -> int:
     try:
-        options: dict = key_values(argv, KEYS)
-        if "logdir" not in options:
-            raise UserError("give logdir=<run directory>")
-        for key in ("episodes", "seed"):
-            if key in options:
-                if not options[key].isdigit() or (key == "episodes" and int(options[key]) < 1):
-                    raise UserError(f"{key} must be a {'positive' if key == 'episodes' else 'non-negative'} integer, "
-                                    f"got {options[key]!r}")
-                options[key] = int(options[key])
-        if "values" in options:
-            if options["values"] not in ("true", "false"):
-                raise UserError(f"values must be true or false, got {options['values']!r}")
-            options["values"] = options["values"] == "true"
-        report = evaluate(**options)
-    except (UserError, EncoderWeightsError) as e:
+        cfg = cli.parse(argv, EvaluateConfig, required={"logdir": "<run directory>"})
+        cli.at_least(cfg, 1, ("episodes",))
+        cli.at_least(cfg, 0, ("seed",))
+        report = evaluate(**dataclasses.asdict(cfg))
+    except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(json.dumps(report))

@@ -47,7 +47,11 @@ class ConvDecoder(nn.Module):
         self.project = nn.Linear(in_dim, top * 4 * 4)
         layers, c = [], top
         for i in reversed(range(stages - 1)):
-            layers += [nn.ConvTranspose2d(c, depth * 2**i, 4, 2, 1, bias=False), _ChannelNorm(depth * 2**i), nn.SiLU()]
+            layers += [
+                nn.ConvTranspose2d(c, depth * 2**i, 4, 2, 1, bias=False),
+                _ChannelNorm(depth * 2**i),
+                nn.SiLU(),
+            ]
             c = depth * 2**i
         layers.append(nn.ConvTranspose2d(c, channels, 4, 2, 1))
         self.net = nn.Sequential(*layers)

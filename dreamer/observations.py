@@ -29,19 +29,25 @@ class ObservationLayout:
     @classmethod
     def of(cls, space: gym.spaces.Dict) -> "ObservationLayout":
         if IMAGE not in space.spaces or len(space[IMAGE].shape) != 3:
-            raise ValueError(f"the agents need an observation key {IMAGE!r} holding a (C, H, W) image; got {space}")
+            raise ValueError(
+                f"the agents need an observation key {IMAGE!r} holding a (C, H, W) image; got {space}"
+            )
         image = space[IMAGE]
         value_range = None
         if image.dtype != np.uint8:
             low, high = float(np.min(image.low)), float(np.max(image.high))
             if not (np.isfinite(low) and np.isfinite(high) and high > low):
-                raise ValueError(f"a float image needs finite bounds to be stored as uint8, got [{low}, {high}]")
+                raise ValueError(
+                    f"a float image needs finite bounds to be stored as uint8, got [{low}, {high}]"
+                )
             value_range = (low, high)
         vectors = {}
         for key, sub in space.spaces.items():
             if key != IMAGE:
                 if len(sub.shape) != 1:
-                    raise ValueError(f"observation {key!r} has shape {sub.shape}; besides the image only vectors are read")
+                    raise ValueError(
+                        f"observation {key!r} has shape {sub.shape}; besides the image only vectors are read"
+                    )
                 vectors[key] = int(sub.shape[0])
         return cls(tuple(image.shape), value_range, vectors)
 

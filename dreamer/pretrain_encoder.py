@@ -1,18 +1,23 @@
-"""In-domain pretraining of the frozen encoder ψ: ``python -m dreamer.pretrain_encoder task=cartpole_swingup``.
+"""In-domain pretraining of the frozen encoder ψ:
+
+    python -m dreamer.pretrain_encoder task=cartpole_swingup [frames=… steps=… source=policy|states …]
+
 
 Frames come from a random policy on the task (``pretrain_source=policy``), or from states drawn
 across the task's state space (``states``: every joint uniform over its range, at rest) — a random
-policy almost never shows the states that earn reward (cartpole's pole upright). The objective is autoencoding: ψ's 512 pooled
+policy almost never shows the states that earn reward (cartpole's pole upright). The objective is
+autoencoding: ψ's 512 pooled
 features must let a small decoder reconstruct the frame (at 32×32). We chose it over contrastive
 objectives because the world model's target must carry the *state* — where the cart, pole, arm and
 target are — and contrastive training with crop/shift augmentations is built to discard exactly
 that; reconstruction keeps it, needs no augmentation design, and is stable on a CPU budget. Each
 frame is moved by a random element of the task's group, since frame averaging feeds ψ every
-transformed view. The result is cached by task and settings (``dreamer.encoder.cache_path``).
+transformed view. The result is cached by task and settings (:func:`cache_path`).
 """
 from __future__ import annotations
 
-import os
+import hashlib
+import json
 import sys
 import time
 from pathlib import Path
@@ -21,51 +26,64 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+import cli
 import envs
 from groups import transform_image
 
-from .encoder import EncoderConfig, Upsampled, cache_path
+from .config import EncoderConfig, PretrainConfig
 from .networks import ConvDecoder
 from .observations import ObservationLayout
-from .resnet import ResNet18
+from .resnet import ResNet18, Upsampled
+from .storage import atomic_write
 
 
-def collect_frames(task: str, n: int, seed: int, source: str = "policy") -> tuple[torch.Tensor, "object"]:
-    """``n`` uint8 frames (n, C, H, W) from uniformly random actions or drawn states, and the task's symmetry."""
-    env = envs.make(task)
-    try:
-        if source == "states" and not hasattr(env.unwrapped, "sample_state"):
-            raise envs.UserError(f"pretrain_source=states needs a task whose scene can be drawn (DMC); {task} "
-                                 "cannot: use pretrain_source=policy")
-        layout = ObservationLayout.of(env.observation_space)
-        rng = np.random.default_rng(seed)
-        frames, (obs, _) = [], env.reset(seed=seed)
-        while len(frames) < n:
-            if source == "states":
-                env.unwrapped.sample_state(rng)
-                obs = env.unwrapped.observe()
-            frames.append(layout.pixels(obs["image"]))
-            if source == "policy":
-                obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
-                if terminated or truncated:
-                    obs, _ = env.reset()
-        return torch.from_numpy(np.stack(frames)), env.unwrapped.symmetry
-    finally:
-        env.close()
+def cache_path(cfg: EncoderConfig, task: str) -> Path:
+    """Where the in-domain encoder of ``task`` made with ``cfg``'s pretraining settings is cached."""
+    settings = json.dumps({"task": task, **cfg.pretrain_settings()}, sort_keys=True)
+    digest = hashlib.sha1(settings.encode()).hexdigest()[:10]
+    return Path(cfg.cache_dir).expanduser() / f"{task}-{digest}.pt"
 
 
-def pretrain(task: str, cfg: EncoderConfig, path: Path, log=print) -> Path:
-    """Train ψ on ``task`` and save it to ``path`` (atomically: a crash leaves no half-written file)."""
+def collect_frames(env, n: int, seed: int, source: str = "policy") -> torch.Tensor:
+    """``n`` uint8 frames (n, C, H, W) of ``env`` from uniformly random actions or drawn states."""
+    if source == "states" and not hasattr(env.unwrapped, "sample_state"):
+        raise cli.UserError(f"pretrain_source=states needs a task whose scene can be drawn (DMC); "
+                            f"{type(env.unwrapped).__name__} cannot: use pretrain_source=policy")
+    layout = ObservationLayout.of(env.observation_space)
+    rng = np.random.default_rng(seed)
+    frames, (obs, _) = [], env.reset(seed=seed)
+    while len(frames) < n:
+        if source == "states":
+            env.unwrapped.sample_state(rng)
+            obs = env.unwrapped.observe()
+        frames.append(layout.pixels(obs["image"]))
+        if source == "policy":
+            action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                obs, _ = env.reset()
+    return torch.from_numpy(np.stack(frames))
+
+
+def pretrain(task: str, cfg: EncoderConfig, path: Path, env=None, log=print) -> Path:
+    """Train ψ on frames of ``env`` (default: ``task`` built for the purpose) and save it to ``path``
+    (atomically: a crash leaves no half-written file)."""
     torch.manual_seed(cfg.seed)
     start = time.perf_counter()
-    frames, symmetry = collect_frames(task, cfg.pretrain_frames, cfg.seed, cfg.pretrain_source)
-    log(f"pretraining the in-domain encoder for {task}: {cfg.pretrain_frames} frames ({cfg.pretrain_source}), "
+    own = env is None
+    env = envs.make(task) if own else env
+    try:
+        frames = collect_frames(env, cfg.pretrain_frames, cfg.seed, cfg.pretrain_source)
+        elements = env.unwrapped.symmetry.group.elements
+    finally:
+        if own:
+            env.close()
+    log(f"pretraining the in-domain encoder for {task}: {cfg.pretrain_frames} frames "
+        f"({cfg.pretrain_source}), "
         f"{cfg.pretrain_steps} steps")
     net = Upsampled(ResNet18(), cfg.resolution)
     decoder = ConvDecoder(ResNet18.out_dim, (frames.shape[1], 32, 32), depth=16)
-    params = [*net.parameters(), *decoder.parameters()]
-    opt = torch.optim.Adam(params, lr=cfg.pretrain_lr)
-    elements = symmetry.group.elements
+    opt = torch.optim.Adam([*net.parameters(), *decoder.parameters()], lr=cfg.pretrain_lr)
     for step in range(cfg.pretrain_steps):
         idx = torch.randint(len(frames), (cfg.pretrain_batch,))
         g = elements[step % len(elements)]
@@ -76,52 +94,26 @@ def pretrain(task: str, cfg: EncoderConfig, path: Path, log=print) -> Path:
         loss.backward()
         opt.step()
         if step % max(1, cfg.pretrain_steps // 10) == 0 or step == cfg.pretrain_steps - 1:
-            log(f"  step {step:5d}  reconstruction mse {loss.item():.5f}  ({time.perf_counter() - start:.0f} s)")
+            elapsed = time.perf_counter() - start
+            log(f"  step {step:5d}  reconstruction mse {loss.item():.5f}  ({elapsed:.0f} s)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
-    torch.save({"state_dict": net.net.state_dict(), "task": task, "settings": cfg.pretrain_settings()}, tmp)
-    os.replace(tmp, path)
+    state = {"state_dict": net.net.state_dict(), "task": task, "settings": cfg.pretrain_settings()}
+    atomic_write(path, lambda f: torch.save(state, f))
     log(f"saved {path}")
     return path
 
 
 def main(argv: list[str]) -> int:
-    fields = {f: type(getattr(EncoderConfig(), f)) for f in EncoderConfig.pretrain_settings(EncoderConfig())}
-    fields.update(cache_dir=str)
-    fields.update(pretrain_source=str)
-    names = {"frames": "pretrain_frames", "steps": "pretrain_steps", "batch": "pretrain_batch", "lr": "pretrain_lr",
-             "source": "pretrain_source"}
-    options, task = {}, None
     try:
-        for arg in argv:
-            key, sep, value = arg.partition("=")
-            if not sep:
-                raise ValueError(f"arguments are key=value, got {arg!r}")
-            if key == "task":
-                task = value
-                continue
-            name = names.get(key, key)
-            if name not in fields:
-                raise ValueError(f"unknown key {key!r}; valid: task, {', '.join(sorted({*names, 'resolution', 'seed', 'cache_dir'}))}")
-            try:
-                options[name] = fields[name](value)
-            except ValueError:
-                raise ValueError(f"{key} must be {fields[name].__name__}, got {value!r}") from None
-        if task is None:
-            raise ValueError("give task=<name>")
-        if task not in envs.tasks():
-            raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(envs.tasks()))}")
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    try:
-        cfg = EncoderConfig(weights="in_domain", **options)
-        path = cache_path(cfg, task)
+        options = cli.parse(argv, PretrainConfig, required={"task": "<name>"})
+        envs.family(options.task)  # names the valid tasks
+        cfg = options.encoder()
+        path = cache_path(cfg, options.task)
         if path.is_file():
             print(f"cached: {path}")
             return 0
-        pretrain(task, cfg, path)
-    except (ValueError, envs.UserError) as e:
+        pretrain(options.task, cfg, path)
+    except cli.UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

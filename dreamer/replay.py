@@ -70,7 +70,8 @@ class Replay:
                     old.unlink()
 
     def _chunks(self) -> list[Path]:
-        return sorted(p for p in self.directory.glob("*-*.npz") if not p.name.endswith(".tmp.npz"))  # partial files of earlier versions
+        # a name ending in .tmp.npz marks a partial write, never a chunk
+        return sorted(p for p in self.directory.glob("*-*.npz") if not p.name.endswith(".tmp.npz"))
 
     def restore(self, total: int | None = None) -> None:
         """Refill from the chunk files up to ``total`` steps (default: all on disk), e.g. on resume.
@@ -92,8 +93,10 @@ class Replay:
                     for key, array in self.data.items():
                         array[t % self.capacity] = arrays[key][t - start]
             except (OSError, ValueError, KeyError, IndexError, zipfile.BadZipFile) as e:
-                raise ValueError(f"replay chunk {path} is unreadable ({type(e).__name__}); restore it, or delete "
-                                 f"the run's checkpoint and replay/ to start over") from None
+                raise ValueError(
+                    f"replay chunk {path} is unreadable ({type(e).__name__}); restore it, or delete "
+                    f"the run's checkpoint and replay/ to start over"
+                ) from None
             self.total = stop
             if stop < end:  # cut at the checkpoint: rewrite this chunk's kept part below
                 drop.append(path)

@@ -20,12 +20,13 @@ import json
 import sys
 from pathlib import Path
 
-from envs import UserError, key_values
+import cli
+from cli import UserError
 
+from .config import ReportConfig
 from .provenance import machine
 from .storage import read_jsonl
 
-KEYS = ("logdir", "out")
 
 
 def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
@@ -78,7 +79,8 @@ def write(logdir: str | Path, out: str | Path) -> dict:
     updates = [r for r in rows if "updates" in r]
     update_keys = sorted({k for r in updates for k in r} - {"env_steps", "wall_s"})
     for name, key, columns in [("eval", "eval/return", ["eval/return", "eval/return_std"]),
-                               ("train", "train/return", ["train/return"]), ("updates", "updates", update_keys)]:
+                               ("train", "train/return", ["train/return"]),
+                               ("updates", "updates", update_keys)]:
         with open(out / f"{name}.csv", "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["env_steps", "wall_s", *(k.replace("/", "_") for k in columns)])
@@ -100,14 +102,17 @@ def plot(summary: dict, rows: list[dict], path: Path) -> str:
     except ImportError:
         return "not written: matplotlib is not installed (pip install -e \".[plot]\")"
     train = [(r["env_steps"], r["train/return"]) for r in rows if "train/return" in r]
-    evals = [(r["env_steps"], r["eval/return"], r.get("eval/return_std", 0.0)) for r in rows if "eval/return" in r]
+    evals = [(r["env_steps"], r["eval/return"], r.get("eval/return_std", 0.0))
+             for r in rows if "eval/return" in r]
     updates = [r for r in rows if "entropy" in r]
-    fig, (ax, diag) = plt.subplots(2, 1, figsize=(6, 6), dpi=120, sharex=True, gridspec_kw={"height_ratios": (3, 2)})
+    fig, (ax, diag) = plt.subplots(2, 1, figsize=(6, 6), dpi=120, sharex=True,
+                                   gridspec_kw={"height_ratios": (3, 2)})
     if train:
         ax.scatter(*zip(*train), s=6, alpha=0.35, color="tab:gray", label="training episodes")
     if evals:
         x, y, s = zip(*evals)
-        ax.errorbar(x, y, yerr=s, marker="o", capsize=3, color="tab:blue", label="evaluation (mode, mean ± std)")
+        ax.errorbar(x, y, yerr=s, marker="o", capsize=3, color="tab:blue",
+                    label="evaluation (mode, mean ± std)")
     ax.set_ylabel("episode return")
     ax.set_title(f"{summary['agent']} on {summary['task']}, train ratio {summary['train_ratio']:g}")
     ax.grid(alpha=0.3)
@@ -119,7 +124,8 @@ def plot(summary: dict, rows: list[dict], path: Path) -> str:
         diag.set_ylabel("entropy (nats)")
         scale = diag.twinx()
         scale.plot(x, [r["return_scale"] for r in updates], color="tab:green", label="return range S (right)")
-        scale.plot(x, [r["return"] for r in updates], color="tab:purple", ls="--", label="imagined λ-return (right)")
+        scale.plot(x, [r["return"] for r in updates], color="tab:purple", ls="--",
+                   label="imagined λ-return (right)")
         handles = diag.get_legend_handles_labels()[0] + scale.get_legend_handles_labels()[0]
         diag.legend(handles=handles, loc="center right", fontsize=7)
     diag.grid(alpha=0.3)
@@ -132,11 +138,8 @@ def plot(summary: dict, rows: list[dict], path: Path) -> str:
 
 def main(argv: list[str]) -> int:
     try:
-        options = key_values(argv, KEYS)
-        missing = [k for k in KEYS if k not in options]
-        if missing:
-            raise UserError(f"give {' and '.join(f'{k}=…' for k in missing)}")
-        summary = write(options["logdir"], options["out"])
+        cfg = cli.parse(argv, ReportConfig, required={"logdir": "<run directory>", "out": "<folder>"})
+        summary = write(cfg.logdir, cfg.out)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

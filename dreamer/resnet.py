@@ -3,6 +3,7 @@ torchvision loads as is — without torchvision. The paper's frozen pretrained e
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 # ImageNet normalisation used by torchvision's pretrained weights
@@ -20,7 +21,9 @@ class BasicBlock(nn.Module):
         self.bn2 = nn.BatchNorm2d(planes)
         self.downsample = None
         if stride != 1 or inplanes != planes:
-            self.downsample = nn.Sequential(nn.Conv2d(inplanes, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
+            self.downsample = nn.Sequential(
+                nn.Conv2d(inplanes, planes, 1, stride, bias=False), nn.BatchNorm2d(planes)
+            )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         identity = x if self.downsample is None else self.downsample(x)
@@ -57,3 +60,20 @@ class ResNet18(nn.Module):
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
         return self.avgpool(x).flatten(1)
+
+
+class Upsampled(nn.Module):
+    """ψ at ``resolution``: bilinear resize first (it commutes with flips and quarter turns); a
+    one-channel image (a depth map) is repeated to ψ's three channels, as ImageNet models read grey."""
+
+    def __init__(self, net: ResNet18, resolution: int):
+        super().__init__()
+        self.net, self.resolution = net, resolution
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        if image.shape[-3] == 1:
+            image = image.expand(*image.shape[:-3], 3, *image.shape[-2:])
+        if image.shape[-1] != self.resolution:
+            image = F.interpolate(image, size=(self.resolution, self.resolution), mode="bilinear",
+                                  align_corners=False)
+        return self.net(image)

@@ -69,16 +69,16 @@ class RSSM(nn.Module):
         self.rho_feat = rho_deter + rho_stoch
         self.min_std = min_std
         # input of the GRU: [z_{t-1}, a_{t-1}] → hidden (two linears = one on the concatenation)
-        self.img_in_z = EquivariantLinear(rho_stoch, rho_hidden, bias=False)
-        self.img_in_a = EquivariantLinear(rho_action, rho_hidden, bias=False)
-        self.img_in_norm = EquivariantLayerNorm(rho_hidden)
+        self.gru_in_z = EquivariantLinear(rho_stoch, rho_hidden, bias=False)
+        self.gru_in_a = EquivariantLinear(rho_action, rho_hidden, bias=False)
+        self.gru_in_norm = EquivariantLayerNorm(rho_hidden)
         self.gru = EquivariantGRUCell(rho_hidden, rho_deter, norm=gru_norm, update_bias=gru_update_bias)
         # prior p(z_t | h_t) and posterior q(z_t | h_t, e_t): hidden layer, then mean and std fields
         self.prior_net = EquivariantMLP(rho_deter, rho_stoch * 2, hidden=rho_hidden, layers=1)
-        self.post_h = EquivariantLinear(rho_deter, rho_hidden, bias=False)
-        self.post_e = EquivariantLinear(rho_embed, rho_hidden, bias=False)
-        self.post_norm = EquivariantLayerNorm(rho_hidden)
-        self.post_out = EquivariantLinear(rho_hidden, rho_stoch * 2)
+        self.posterior_h = EquivariantLinear(rho_deter, rho_hidden, bias=False)
+        self.posterior_e = EquivariantLinear(rho_embed, rho_hidden, bias=False)
+        self.posterior_norm = EquivariantLayerNorm(rho_hidden)
+        self.posterior_out = EquivariantLinear(rho_hidden, rho_stoch * 2)
 
     # -- pieces --------------------------------------------------------------------------------
     def initial(self, batch: int, like: torch.Tensor) -> State:
@@ -94,15 +94,15 @@ class RSSM(nn.Module):
         return (mean if noise is None else mean + std * noise.to(mean.dtype)), mean, std
 
     def _gru_input(self, z: torch.Tensor, action_part: torch.Tensor) -> torch.Tensor:
-        return F.silu(self.img_in_norm(self.img_in_z(z) + action_part))
+        return F.silu(self.gru_in_norm(self.gru_in_z(z) + action_part))
 
     def prior(self, h: torch.Tensor, noise: torch.Tensor | None):
         """p(z_t | h_t) for any batch shape: (z, mean, std)."""
         return self._gaussian(self.prior_net(h), noise)
 
-    def img_step(self, state: State, action: torch.Tensor, noise: torch.Tensor | None) -> State:
+    def imagine_step(self, state: State, action: torch.Tensor, noise: torch.Tensor | None) -> State:
         """One step of imagination: h_{t+1} from (h_t, z_t, a_t), z_{t+1} from the prior."""
-        h = self.gru(self._gru_input(state.z, self.img_in_a(action)), state.h)
+        h = self.gru(self._gru_input(state.z, self.gru_in_a(action)), state.h)
         return State(h, *self.prior(h, noise))
 
     # -- sequences -----------------------------------------------------------------------------
@@ -140,12 +140,12 @@ class RSSM(nn.Module):
         keep = (1.0 - is_first.to(embed.dtype))[..., None]  # (T, B, 1)
         posts = []
         with expand_once(self):
-            embed_part = self.post_e(embed)  # (T, B, hidden), for the whole sequence at once
-            action_part = self.img_in_a(action * keep)
+            embed_part = self.posterior_e(embed)  # (T, B, hidden), for the whole sequence at once
+            action_part = self.gru_in_a(action * keep)
             for t in range(T):
                 h, z = state.h * keep[t].to(state.h.dtype), state.z * keep[t].to(state.z.dtype)
                 h = self.gru(self._gru_input(z, action_part[t]), h)
-                out = self.post_out(F.silu(self.post_norm(self.post_h(h) + embed_part[t])))
+                out = self.posterior_out(F.silu(self.posterior_norm(self.posterior_h(h) + embed_part[t])))
                 eps = torch.randn_like(state.z) if noise is None else noise[t]
                 state = State(h, *self._gaussian(out, eps))
                 posts.append(state)
@@ -162,6 +162,6 @@ class RSSM(nn.Module):
             for t in range(horizon):
                 action = policy(states[-1].feat)
                 eps = torch.randn_like(start.z) if noise is None else noise[t]
-                states.append(self.img_step(states[-1], action, eps))
+                states.append(self.imagine_step(states[-1], action, eps))
                 actions.append(action)
         return stack(states), torch.stack(actions)

@@ -20,7 +20,7 @@ import platform
 
 import torch
 
-from envs import UserError
+from cli import UserError
 
 PRECISIONS = ("auto", "float32", "bfloat16")
 

@@ -59,9 +59,12 @@ def _explain(path: Path, error: OSError, written: int | None) -> str:
     if error.errno == errno.ENOSPC:
         free = shutil.disk_usage(where).free if where.exists() else 0
         so_far = "" if not written else f" after {written / 2**20:.0f} MiB"
-        return (f"no space left on the device of {where} writing {path.name}{so_far} ({free / 2**20:.0f} MiB free): "
-                f"free space there (old runs, replay/ of finished runs) and rerun the same command to resume; "
-                "the previous checkpoint is intact")
+        return (
+            f"no space left on the device of {where} writing {path.name}{so_far} "
+            f"({free / 2**20:.0f} MiB free): "
+            f"free space there (old runs, replay/ of finished runs) and rerun the same command to resume; "
+            "the previous checkpoint is intact"
+        )
     return f"could not write {path} ({error.strerror or type(error).__name__}); the previous file is intact"
 
 

@@ -22,12 +22,16 @@ def write_gif(frames: list[np.ndarray], path: str | os.PathLike, fps: float, sca
     for frame in frames:
         array = np.asarray(frame)
         if array.dtype != np.uint8 or array.ndim != 3 or array.shape[0] not in (1, 3):
-            raise ValueError(f"frames must be uint8 (C, H, W) with C in (1, 3), got {array.dtype} {array.shape}")
+            raise ValueError(
+                f"frames must be uint8 (C, H, W) with C in (1, 3), got {array.dtype} {array.shape}"
+            )
         array = array.repeat(scale, 1).repeat(scale, 2).transpose(1, 2, 0)
         images.append(Image.fromarray(array[..., 0] if array.shape[-1] == 1 else array))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    images[0].save(
+        tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
+    )
     os.replace(tmp, path)
     return path

@@ -21,24 +21,29 @@ import torch.nn.functional as F
 from torch import nn
 
 from equinn import EquivariantMLP
-from groups import Group, Representation, direct_sum
+from groups import Representation, direct_sum
 
-from .config import ModelConfig, fields
+from .config import ModelConfig
 from .distributions import TwoHot, bernoulli_log_prob, gaussian_kl, symlog, wide
 from .networks import ConvDecoder, ConvEncoder
 from .rssm import RSSM, State
+from .spaces import Spaces
 
 
 class EmbeddingPrediction(nn.Module):
     """ê_t = f(h_t, z_t) ∈ ρ_e, loss 1 − cos(ê_t, e_t) against the cached frame-averaged embedding (eq. 7)."""
 
-    def __init__(self, rho_feat: Representation, rho_image: Representation, vectors: dict[str, Representation],
-                 rho_hidden: Representation, layers: int):
+    def __init__(self, spaces: Spaces, rho_image: Representation, layers: int):
+        """``rho_image``: the representation of the encoder's embedding (its ``rho_out``)."""
         super().__init__()
-        self.vectors = dict(vectors)
+        if rho_image.group is not spaces.group:
+            raise ValueError(f"the embedding is a representation of {rho_image.group}, the agent's group is "
+                             f"{spaces.group}")
+        self.vectors = dict(spaces.vectors)
         self.rho_embed = direct_sum(rho_image, *self.vectors.values())
         self.image_dim = rho_image.dim
-        self.predictor = EquivariantMLP(rho_feat, self.rho_embed, hidden=rho_hidden, layers=layers)
+        self.predictor = EquivariantMLP(spaces.rho_feat, self.rho_embed, hidden=spaces.rho_hidden,
+                                        layers=layers)
 
     def embed(self, batch: dict) -> torch.Tensor:
         parts = [wide(batch["embed"]), *(wide(batch[k]) for k in self.vectors)]
@@ -63,15 +68,16 @@ class ImageReconstruction(nn.Module):
     """DreamerV3's pixel path: CNN encoder (trained with the model) and CNN decoder; vectors enter
     as symlog values and are decoded by an MLP."""
 
-    def __init__(self, rho_feat: Representation, image_shape: tuple[int, int, int], depth: int,
-                 vectors: dict[str, Representation], rho_hidden: Representation, layers: int):
+    def __init__(self, spaces: Spaces, image_shape: tuple[int, int, int], depth: int, layers: int):
         super().__init__()
-        self.vectors = {k: rho.dim for k, rho in vectors.items()}
+        rho_feat, rho_hidden = spaces.rho_feat, spaces.rho_hidden
+        self.vectors = {k: rho.dim for k, rho in spaces.vectors.items()}
         self.encoder = ConvEncoder(image_shape, depth)
         self.decoder = ConvDecoder(rho_feat.dim, image_shape, depth)
         n_vector = sum(self.vectors.values())
         if n_vector:
-            self.vector_decoder = EquivariantMLP(rho_feat, rho_feat.group.trivial * n_vector, rho_hidden, layers)
+            rho_vectors = rho_feat.group.trivial * n_vector
+            self.vector_decoder = EquivariantMLP(rho_feat, rho_vectors, rho_hidden, layers)
         self.rho_embed = rho_feat.group.trivial * (self.encoder.out_dim + n_vector)
 
     @staticmethod
@@ -88,7 +94,8 @@ class ImageReconstruction(nn.Module):
 
     def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
         recon = wide(self.decoder(feat.flatten(0, 1)).unflatten(0, feat.shape[:2]))
-        return self._error(recon, wide(self.vector_decoder(feat)) if self.vectors else None, *self._targets(batch))
+        recon_vectors = wide(self.vector_decoder(feat)) if self.vectors else None
+        return self._error(recon, recon_vectors, *self._targets(batch))
 
     def baseline(self, batch: dict, embed: torch.Tensor) -> torch.Tensor:
         """The loss of predicting every step's pixels (and vectors) by the batch's mean."""
@@ -108,37 +115,18 @@ class ImageReconstruction(nn.Module):
 
 
 class WorldModel(nn.Module):
-    def __init__(self, group: Group, rho_action: Representation, observation: str, cfg: ModelConfig,
-                 rho_embed: Representation | None = None, image_shape: tuple[int, int, int] | None = None,
-                 vectors: dict[str, Representation] | None = None):
+    """The RSSM over ``spaces`` with ``obs_model`` (an :class:`EmbeddingPrediction` or an
+    :class:`ImageReconstruction` over the same spaces) and the reward and continue heads."""
+
+    def __init__(self, spaces: Spaces, obs_model: nn.Module, cfg: ModelConfig):
         super().__init__()
-        if rho_action.group is not group:
-            raise ValueError(f"the action representation is of {rho_action.group}, the model's group is {group}")
-        self.group, self.cfg = group, cfg
-        reg = group.regular
-        self.rho_hidden = reg * fields(cfg.units, group)
-        rho_deter, rho_stoch = reg * fields(cfg.deter, group), reg * fields(cfg.stoch, group)
-        rho_feat = rho_deter + rho_stoch
-        vectors = dict(vectors or {})
-        for key, rho in vectors.items():
-            if rho.group is not group:
-                raise ValueError(f"the representation of observation {key!r} is of {rho.group}, the model's group is {group}")
-        if observation == "embedding":
-            if rho_embed is None or rho_embed.group is not group:
-                raise ValueError(f"embedding prediction needs rho_embed, a representation of {group}")
-            self.obs_model = EmbeddingPrediction(rho_feat, rho_embed, vectors, self.rho_hidden, cfg.mlp_layers)
-        elif observation == "image":
-            if image_shape is None:
-                raise ValueError("image reconstruction needs image_shape (C, H, W)")
-            self.obs_model = ImageReconstruction(rho_feat, image_shape, cfg.cnn_depth, vectors, self.rho_hidden,
-                                                 cfg.mlp_layers)
-        else:
-            raise ValueError(f"observation must be 'embedding' or 'image', got {observation!r}")
-        self.rssm = RSSM(rho_action, self.obs_model.rho_embed, rho_deter, rho_stoch, self.rho_hidden, cfg.min_std,
-                         cfg.gru_norm, cfg.gru_update_bias)
-        scalar = group.trivial
-        self.reward_head = EquivariantMLP(rho_feat, scalar * cfg.reward_bins, self.rho_hidden, cfg.head_layers, out_gain=0.0)
-        self.cont_head = EquivariantMLP(rho_feat, scalar, self.rho_hidden, cfg.head_layers)
+        self.spaces, self.cfg, self.obs_model = spaces, cfg, obs_model
+        self.rssm = RSSM(spaces.rho_action, obs_model.rho_embed, spaces.rho_deter, spaces.rho_stoch,
+                         spaces.rho_hidden, cfg.min_std, cfg.gru_norm, cfg.gru_update_bias)
+        rho_feat, scalar = spaces.rho_feat, spaces.group.trivial
+        self.reward_head = EquivariantMLP(rho_feat, scalar * cfg.reward_bins, spaces.rho_hidden,
+                                          cfg.head_layers, out_gain=0.0)
+        self.cont_head = EquivariantMLP(rho_feat, scalar, spaces.rho_hidden, cfg.head_layers)
 
     @property
     def rho_feat(self) -> Representation:
@@ -184,7 +172,8 @@ class WorldModel(nn.Module):
         beta = self.cfg.beta_pred
         metrics = {
             "loss/world_model": loss.detach(), "loss/obs": terms["obs"].mean().detach() / beta,
-            "loss/reward": terms["reward"].mean().detach() / beta, "loss/cont": terms["cont"].mean().detach() / beta,
+            "loss/reward": terms["reward"].mean().detach() / beta,
+            "loss/cont": terms["cont"].mean().detach() / beta,
             "kl_dyn": terms["_kl_dyn"].mean(), "kl_rep": terms["_kl_rep"].mean(),
             # what L_obs would be if the model predicted the batch's mean target: the bar it must beat
             "loss/obs_baseline": terms["_obs_baseline"].mean() / beta,

@@ -25,9 +25,12 @@ class Symmetry:
     state: Callable[[GroupElement, Any], Any] | None = field(default=None, compare=False)
 
     def __post_init__(self):
-        for name, rho in {"action": self.action, **{f"observation[{k!r}]": r for k, r in self.observation.items()}}.items():
+        named = {"action": self.action, **{f"observation[{k!r}]": r for k, r in self.observation.items()}}
+        for name, rho in named.items():
             if rho.group is not self.group:
-                raise ValueError(f"the {name} representation is of {rho.group}, the symmetry's group is {self.group}")
+                raise ValueError(
+                    f"the {name} representation is of {rho.group}, the symmetry's group is {self.group}"
+                )
 
     def transform_action(self, g: GroupElement, action: np.ndarray) -> np.ndarray:
         return np.asarray(action) @ self.action(g).T.astype(np.asarray(action).dtype)
@@ -49,5 +52,8 @@ class Symmetry:
         embedding = self.group.embedding(subgroup)
         state = None if self.state is None else (lambda h, s, _e=embedding, _f=self.state: _f(_e[h.index], s))
         return Symmetry(
-            subgroup, self.action.restrict(subgroup), {k: r.restrict(subgroup) for k, r in self.observation.items()}, state
+            subgroup,
+            self.action.restrict(subgroup),
+            {k: r.restrict(subgroup) for k, r in self.observation.items()},
+            state,
         )

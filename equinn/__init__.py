@@ -1,6 +1,7 @@
 """Equivariant neural-network layers for the groups of :mod:`groups` (paper §2, §4.1, app. C).
 
-Every layer knows its ``rho_in`` and ``rho_out`` and satisfies f(ρ_in(g) x) = ρ_out(g) f(x).
+Every layer knows its ``rho_in`` and ``rho_out`` and satisfies f(ρ_in(g) x) = ρ_out(g) f(x);
+:func:`equinn.testing.assert_equivariant` checks that for any module, yours included.
 """
 from .expansion import BlockExpansion, Expandable, expand_once, refresh
 from .frame_averaging import FrameAveraging

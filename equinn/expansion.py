@@ -1,7 +1,7 @@
 """From basis coefficients to dense weights, once per forward — or once per sequence.
 
 Equivariant layers keep as parameters the coefficients of their weight in the intertwiner basis
-(escnn's design, facts.md) and *expand* them into a dense matrix that plain BLAS kernels then use,
+(escnn's design) and *expand* them into a dense matrix that plain BLAS kernels then use,
 so a layer costs what a dense layer of the same shape costs plus one small expansion.
 
 :class:`BlockExpansion` does the expansion. The components of ρ_in and ρ_out are grouped by type;
@@ -79,11 +79,15 @@ class BlockExpansion:
         if key not in self._cast_cache:
             # Cast from the float64 master copy, so float64 layers are exact whatever came before.
             bases = [
-                [None if r is None else torch.tensor(r[4], dtype=like.dtype, device=like.device).flatten(1) for r in row]
+                [
+                    None if r is None else torch.tensor(r[4], dtype=like.dtype, device=like.device).flatten(1)
+                    for r in row
+                ]
                 for row in self.blocks
             ]
             perms = tuple(
-                None if p is None else torch.as_tensor(p, device=like.device) for p in (self._out_inverse, self._in_inverse)
+                None if p is None else torch.as_tensor(p, device=like.device)
+                for p in (self._out_inverse, self._in_inverse)
             )
             self._cast_cache[key] = (bases, perms)
         return self._cast_cache[key]
@@ -157,11 +161,15 @@ class Expandable(nn.Module):
                 shared.append(tensors)
         return tensors if dtype is None else self.cast(tensors, dtype)
 
-    def cast(self, tensors: tuple[torch.Tensor | None, ...], dtype: torch.dtype) -> tuple[torch.Tensor | None, ...]:
+    def cast(
+        self, tensors: tuple[torch.Tensor | None, ...], dtype: torch.dtype
+    ) -> tuple[torch.Tensor | None, ...]:
         """An expansion's tensors in ``dtype``, cast once for as long as that expansion is current."""
         if all(t is None or t.dtype == dtype for t in tensors):
             return tensors
-        return self.derived(("cast", dtype), tensors, lambda: tuple(None if t is None else t.to(dtype) for t in tensors))
+        return self.derived(
+            ("cast", dtype), tensors, lambda: tuple(None if t is None else t.to(dtype) for t in tensors)
+        )
 
     def refresh(self) -> None:
         """Forget the cached expansion and everything derived from it (see the module docstring)."""

@@ -98,7 +98,9 @@ class FourierProduct:
             else:  # B[(c, i), (c', o)], the same for each of ψ's d coordinates (read at k = 0)
                 parts = []
                 if self.f_out:
-                    parts.append(w_reg[:, p:p + m, :, us:us + m].permute(3, 2, 1, 0).reshape(m * self.f_in, -1))
+                    parts.append(
+                        w_reg[:, p:p + m, :, us:us + m].permute(3, 2, 1, 0).reshape(m * self.f_in, -1)
+                    )
                 parts += [w_u[rows[0], :, us:us + m].T.reshape(-1, 1) for rows in comps]
                 out.append(torch.cat(parts, -1))
         return out
@@ -163,7 +165,9 @@ def takes_fourier(layer, weight: torch.Tensor, x: torch.Tensor, dtype: torch.dty
     key = (product.signature, bucket, dtype, x.device.type, backward)
     choice = _choices.known.get(key)
     if choice is None:
-        choice = _choices.get(key, lambda: _measure(product, weight.detach(), bucket, dtype, x.device, backward))
+        choice = _choices.get(
+            key, lambda: _measure(product, weight.detach(), bucket, dtype, x.device, backward)
+        )
     return choice
 
 
@@ -196,7 +200,9 @@ def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, de
         with torch.no_grad():
             cached = [b.to(dtype) for b in product.blocks(weight)]
         dense = timer(lambda: torch.nn.functional.linear(x, w.to(dtype)))
-        fourier = timer(lambda: product.apply(x, [b.to(dtype) for b in product.blocks(w)] if backward else cached, None))
+        fourier = timer(
+            lambda: product.apply(x, [b.to(dtype) for b in product.blocks(w)] if backward else cached, None)
+        )
         dense(), fourier()  # warm-up
         times = [(dense(), fourier()) for _ in range(5)]
     return statistics.median(t[1] for t in times) < 0.95 * statistics.median(t[0] for t in times)
@@ -219,7 +225,9 @@ class _Choices:
         cpu = platform.processor() or "cpu"
         try:
             with open("/proc/cpuinfo") as f:
-                cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+                cpu = next(
+                    (line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu
+                )
         except OSError:
             pass
         return f"{cpu}|threads={torch.get_num_threads()}|torch {torch.__version__}"
@@ -233,7 +241,10 @@ class _Choices:
 
     def get(self, key: tuple, measure) -> bool:
         signature, rows, dtype, device, backward = key
-        name = f"{signature}|rows={rows}|{str(dtype).removeprefix('torch.')}|{device}|{'train' if backward else 'forward'}"
+        name = (
+            f"{signature}|rows={rows}|{str(dtype).removeprefix('torch.')}|{device}"
+            f"|{'train' if backward else 'forward'}"
+        )
         self.known[key] = self._lookup(name, measure)
         return self.known[key]
 

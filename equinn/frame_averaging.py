@@ -30,11 +30,13 @@ class FrameAveraging(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if obs.dim() != 4:
             raise ValueError(f"FrameAveraging expects images of shape (B, C, H, W), got {tuple(obs.shape)}")
-        views = torch.cat([transform_image(g_inv, obs) for g_inv in self._inverses])  # eq. (5): g⁻¹·o, (|G|·B, C, H, W)
+        # eq. (5): g⁻¹·o, (|G|·B, C, H, W)
+        views = torch.cat([transform_image(g_inv, obs) for g_inv in self._inverses])
         features = self.encoder(views)
         if features.dim() != 2 or features.shape[1] != self.fields:
             raise ValueError(
                 f"the encoder must output (batch, {self.fields}) features; it gave {tuple(features.shape)}"
             )
         features = features.view(self.group.order, obs.shape[0], self.fields)
-        return features.permute(1, 2, 0).reshape(obs.shape[0], self.fields * self.group.order)  # eq. (5): Σ_g ρ_r(g) ψ
+        # eq. (5): Σ_g ρ_r(g) ψ
+        return features.permute(1, 2, 0).reshape(obs.shape[0], self.fields * self.group.order)

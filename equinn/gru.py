@@ -68,7 +68,8 @@ class EquivariantGRUCell(nn.Module):
             n = i_n.add(h_n.mul_(r)).tanh_()
         # z is the weight of h (PyTorch's gate), so u = 1 − z = σ(−z_pre) gets the bias with a minus
         z = (z.sub_(self.update_bias) if self.update_bias else z).sigmoid_()
-        return (h.to(n.dtype) - n).mul_(z).add_(n)  # eq. (13); the state stays in the gates' dtype under autocast
+        # eq. (13); the state stays in the gates' dtype under autocast
+        return (h.to(n.dtype) - n).mul_(z).add_(n)
 
     @torch.no_grad()
     def export(self) -> nn.GRUCell:
@@ -76,7 +77,13 @@ class EquivariantGRUCell(nn.Module):
             raise ValueError("only the plain cell (norm=False, update_bias=0) has an nn.GRUCell equivalent")
         w_ih, b_ih = self.input_gates._expand()
         w_hh, b_hh = self.hidden_gates._expand()
-        out = nn.GRUCell(self.rho_input.dim, self.rho_hidden.dim, bias=b_ih is not None, device=w_ih.device, dtype=w_ih.dtype)
+        out = nn.GRUCell(
+            self.rho_input.dim,
+            self.rho_hidden.dim,
+            bias=b_ih is not None,
+            device=w_ih.device,
+            dtype=w_ih.dtype,
+        )
         out.weight_ih.copy_(w_ih)
         out.weight_hh.copy_(w_hh)
         if b_ih is not None:

@@ -75,9 +75,14 @@ class EquivariantLinear(Expandable):
 
     @torch.no_grad()
     def export(self) -> nn.Linear:
-        """A plain ``nn.Linear`` with the current expanded weights: identical outputs, no equivariance overhead."""
+        """A plain ``nn.Linear`` with the current expanded weights.
+
+        Identical outputs, no equivariance overhead.
+        """
         weight, bias = self._expand()
-        out = nn.Linear(self.rho_in.dim, self.rho_out.dim, bias=bias is not None, device=weight.device, dtype=weight.dtype)
+        out = nn.Linear(
+            self.rho_in.dim, self.rho_out.dim, bias=bias is not None, device=weight.device, dtype=weight.dtype
+        )
         out.weight.copy_(weight)
         if bias is not None:
             out.bias.copy_(bias)
@@ -103,7 +108,12 @@ class EquivariantConv1x1(EquivariantLinear):
     def export(self) -> nn.Conv2d:
         weight, bias = self._expand()
         out = nn.Conv2d(
-            self.rho_in.dim, self.rho_out.dim, 1, bias=bias is not None, device=weight.device, dtype=weight.dtype
+            self.rho_in.dim,
+            self.rho_out.dim,
+            1,
+            bias=bias is not None,
+            device=weight.device,
+            dtype=weight.dtype,
         )
         out.weight.copy_(weight[:, :, None, None])
         if bias is not None:

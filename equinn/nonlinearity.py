@@ -51,12 +51,15 @@ class NormNonlinearity(nn.Module):
         dims = np.array([c.dim for c in rho.components])
         self.field_dims = sorted(set(dims.tolist()))
         for d in self.field_dims:
-            idx = np.concatenate([np.arange(o, o + d) for o, c in zip(rho.offsets, rho.components) if c.dim == d])
+            idx = np.concatenate(
+                [np.arange(o, o + d) for o, c in zip(rho.offsets, rho.components) if c.dim == d]
+            )
             self.register_buffer(f"index_{d}", torch.as_tensor(idx), persistent=False)
         self.bias = nn.Parameter(torch.full((len(dims),), float(bias_init)))
         # fields of each dim in the order they are gathered, for the per-field bias
         self.register_buffer(
-            "field_order", torch.as_tensor(np.concatenate([np.flatnonzero(dims == d) for d in self.field_dims])),
+            "field_order",
+            torch.as_tensor(np.concatenate([np.flatnonzero(dims == d) for d in self.field_dims])),
             persistent=False,
         )
 

@@ -1,7 +1,7 @@
 """Layer normalisation with gain and bias tied within each field.
 
 A per-channel gain on a regular field would weight its |G| coordinates differently and break
-equivariance (facts.md, "pitfalls"); here every field has one gain, and the bias lives only on the
+equivariance; here every field has one gain, and the bias lives only on the
 trivial part (one scalar per regular or trivial field). The mean is taken over the permutation
 fields, whose coordinate sum is invariant, and subtracted only there; the scale is the RMS over all
 coordinates, invariant for orthogonal ρ. For trivial and regular fields this is exactly
@@ -28,7 +28,9 @@ class EquivariantLayerNorm(Expandable):
         self.eps = eps
         self.centered = np.concatenate([np.full(c.dim, c.is_permutation) for c in rho.components])
         self.all_permutation = bool(self.centered.all())
-        self.register_buffer("center_mask", torch.as_tensor(self.centered, dtype=torch.get_default_dtype()), persistent=False)
+        self.register_buffer(
+            "center_mask", torch.as_tensor(self.centered, dtype=torch.get_default_dtype()), persistent=False
+        )
         # field index of every coordinate, to broadcast one gain per field
         field_of = np.repeat(np.arange(len(rho.components)), [c.dim for c in rho.components])
         self.register_buffer("field_of", torch.as_tensor(field_of), persistent=False)

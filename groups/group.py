@@ -110,9 +110,13 @@ class Group:
         """
         m = subgroup.n
         if self.n % m or (subgroup.dihedral and not self.dihedral):
-            valid = sorted({f"C_{d}" for d in range(1, self.n + 1) if self.n % d == 0}
-                           | ({f"D_{d}" for d in range(1, self.n + 1) if self.n % d == 0} if self.dihedral else set()))
-            raise ValueError(f"{subgroup} is not a subgroup of {self}; its subgroups here are {', '.join(valid)}")
+            valid = sorted(
+                {f"C_{d}" for d in range(1, self.n + 1) if self.n % d == 0}
+                | ({f"D_{d}" for d in range(1, self.n + 1) if self.n % d == 0} if self.dihedral else set())
+            )
+            raise ValueError(
+                f"{subgroup} is not a subgroup of {self}; its subgroups here are {', '.join(valid)}"
+            )
         step = self.n // m
         return tuple(self.element(h.rotation * step, h.reflection) for h in subgroup.elements)
 
@@ -137,7 +141,10 @@ class Group:
 
     @functools.cached_property
     def irreps(self):
-        """All real irreducible representations, see :func:`groups.representation.irreducible_representations`."""
+        """All real irreducible representations.
+
+        See :func:`groups.representation.irreducible_representations`.
+        """
         from .representation import irreducible_representations
 
         return irreducible_representations(self)
@@ -148,7 +155,8 @@ class Group:
             if psi.frequency == tuple(frequency):
                 return psi
         raise ValueError(
-            f"{self} has no irrep {tuple(frequency)}; valid: {', '.join(str(p.frequency) for p in self.irreps)}"
+            f"{self} has no irrep {tuple(frequency)}; "
+            f"valid: {', '.join(str(p.frequency) for p in self.irreps)}"
         )
 
     def __repr__(self) -> str:

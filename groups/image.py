@@ -45,7 +45,9 @@ def transform_image(g: GroupElement, x, rho: Representation | None = None):
         if rho.group is not g.group:
             raise ValueError(f"channel representation is of {rho.group}, the element of {g.group}")
         if rho.dim != x.shape[-3]:
-            raise ValueError(f"channel representation has dimension {rho.dim}, the image {x.shape[-3]} channels")
+            raise ValueError(
+                f"channel representation has dimension {rho.dim}, the image {x.shape[-3]} channels"
+            )
         m = rho(g)
         if not np.array_equal(m, np.eye(rho.dim)):
             if is_numpy:

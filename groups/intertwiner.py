@@ -30,8 +30,8 @@ def intertwiner_basis(rho_in: Representation, rho_out: Representation) -> np.nda
     """
     _check_same_group(rho_in, rho_out)
     pieces = []
-    for i, (co, oo) in enumerate(zip(rho_out.components, rho_out.offsets)):
-        for j, (ci, oi) in enumerate(zip(rho_in.components, rho_in.offsets)):
+    for co, oo in zip(rho_out.components, rho_out.offsets):
+        for ci, oi in zip(rho_in.components, rho_in.offsets):
             block = component_basis(ci, co)
             full = np.zeros((len(block), rho_out.dim, rho_in.dim))
             full[:, oo : oo + co.dim, oi : oi + ci.dim] = block
@@ -104,7 +104,8 @@ def _nullspace_basis(rho_in: Representation, rho_out: Representation) -> np.ndar
 def _check_same_group(rho_in: Representation, rho_out: Representation) -> None:
     if not isinstance(rho_in, Representation) or not isinstance(rho_out, Representation):
         raise TypeError(
-            f"expected two groups.Representation objects, got {type(rho_in).__name__} and {type(rho_out).__name__}"
+            "expected two groups.Representation objects, "
+            f"got {type(rho_in).__name__} and {type(rho_out).__name__}"
         )
     if rho_in.group is not rho_out.group:
         raise ValueError(

@@ -45,7 +45,11 @@ class Representation:
         self.frequency = frequency
         if components is None:  # atomic: validate and store ρ(g)
             matrices = np.array(matrices, dtype=np.float64)
-            if matrices.ndim != 3 or matrices.shape[0] != group.order or matrices.shape[1] != matrices.shape[2]:
+            if (
+                matrices.ndim != 3
+                or matrices.shape[0] != group.order
+                or matrices.shape[1] != matrices.shape[2]
+            ):
                 raise ValueError(
                     f"representation {name!r} of {group} needs one square matrix per element, "
                     f"an array of shape ({group.order}, d, d); got shape {matrices.shape}"
@@ -221,7 +225,9 @@ def _one_dim(group: Group, rot_sign: int, ref_sign: int) -> np.ndarray:
 
 
 def trivial_representation(group: Group) -> Representation:
-    return Representation(group, np.ones((group.order, 1, 1)), "trivial", frequency=(0, 0) if group.dihedral else (0,))
+    return Representation(
+        group, np.ones((group.order, 1, 1)), "trivial", frequency=(0, 0) if group.dihedral else (0,)
+    )
 
 
 def standard_representation(group: Group) -> Representation:
@@ -247,14 +253,21 @@ def irreducible_representations(group: Group) -> tuple[Representation, ...]:
             for k in range(1, (n + 1) // 2)
         ]
         if n % 2 == 0:
-            irreps.append(Representation(group, _one_dim(group, -1, 1), f"irrep(0,{n // 2})", frequency=(0, n // 2)))
-            irreps.append(Representation(group, _one_dim(group, -1, -1), f"irrep(1,{n // 2})", frequency=(1, n // 2)))
+            irreps.append(
+                Representation(group, _one_dim(group, -1, 1), f"irrep(0,{n // 2})", frequency=(0, n // 2))
+            )
+            irreps.append(
+                Representation(group, _one_dim(group, -1, -1), f"irrep(1,{n // 2})", frequency=(1, n // 2))
+            )
     else:
         irreps += [
-            Representation(group, _planar(group, k), f"irrep({k})", frequency=(k,)) for k in range(1, (n + 1) // 2)
+            Representation(group, _planar(group, k), f"irrep({k})", frequency=(k,))
+            for k in range(1, (n + 1) // 2)
         ]
         if n % 2 == 0:
-            irreps.append(Representation(group, _one_dim(group, -1, 1), f"irrep({n // 2})", frequency=(n // 2,)))
+            irreps.append(
+                Representation(group, _one_dim(group, -1, 1), f"irrep({n // 2})", frequency=(n // 2,))
+            )
     return tuple(irreps)
 
 

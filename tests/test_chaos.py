@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import chaos  # noqa: E402
+import chaos  # noqa: E402 - needs the sys.path entry above
 
 
 def test_three_kills_lose_nothing(tmp_path):

@@ -1,12 +1,14 @@
-"""The equivariant world model and actor-critic (issue 5): whole-model equivariance, overfitting, gradients."""
+"""The equivariant world model and actor-critic: whole-model equivariance, overfitting, gradients."""
 from unittest import mock
 
 import pytest
 import torch
 
-from dreamer import Agent, ModelConfig, make_agent
+from dreamer import AGENTS, Agent, EncoderConfig, ModelConfig, TrainConfig
+from dreamer.agent import replayed
 from dreamer.config import RECIPES, recipe
 from dreamer.observations import ObservationLayout
+from dreamer.session import Session
 from envs.dmc.domains import DOMAINS
 from envs.manipulation.tasks import SYMMETRY as MANIPULATION
 from envs.symmetry import Symmetry
@@ -44,12 +46,19 @@ BF16_RTOL = 8 * 2.0**-8
 def _layout(name, size=16):
     """size × size images, and the vectors the symmetry declares (the gripper pose for manipulation)."""
     obs = SYMMETRIES[name].observation
-    return ObservationLayout((obs["image"].dim, size, size), None, {k: r.dim for k, r in obs.items() if k != "image"})
+    return ObservationLayout((obs["image"].dim, size, size), None,
+                             {k: r.dim for k, r in obs.items() if k != "image"})
+
+
+def _rho_embed(kind, symmetry, fields=EMBED_FIELDS):
+    """A stand-in for the frozen encoder's output representation: ``fields`` regular fields of the
+    agent's group."""
+    return AGENTS[kind].symmetry(symmetry).group.regular * fields
 
 
 def _agent(name, kind="equidreamer", cfg=SMALL):
     torch.manual_seed(0)
-    agent = Agent(kind, SYMMETRIES[name], cfg, embed_fields=EMBED_FIELDS, layout=_layout(name))
+    agent = Agent(kind, SYMMETRIES[name], cfg, _layout(name), _rho_embed(kind, SYMMETRIES[name]))
     with torch.no_grad():  # move every weight off its initial value (zero-initialised heads included)
         for p in agent.parameters():
             p.add_(0.3 * torch.randn_like(p))
@@ -105,7 +114,10 @@ def test_posterior_and_prior_rollouts_are_equivariant(name):
     batch = _batch(agent)
     T, B = batch["embed"].shape[1], batch["embed"].shape[0]
     noise = torch.randn(T, B, rssm.rho_stoch.dim)
-    tm = lambda b: {k: v.transpose(0, 1) for k, v in b.items()}  # noqa: E731
+
+    def tm(b):
+        return {k: v.transpose(0, 1) for k, v in b.items()}
+
     embed = agent.world_model.obs_model.embed  # the image embedding and the vectors, in ρ_e
     with torch.no_grad():
         ref = tm(batch)
@@ -123,11 +135,14 @@ def test_posterior_and_prior_rollouts_are_equivariant(name):
             start = post.flatten()
             actions = torch.rand(4, start.h.shape[0], rssm.rho_action.dim) * 2 - 1
             eps = torch.randn(4, start.h.shape[0], rssm.rho_stoch.dim)
-            run = lambda s, acts: rssm.imagine(s, lambda f, it=iter(acts): next(it), 4, eps_)  # noqa: E731
-            eps_ = eps
-            traj, _ = run(start, actions)
-            eps_ = _act(rssm.rho_stoch, g, eps)
-            traj_g, _ = run(_transform_state(rssm, g, start), _act(rssm.rho_action, g, actions))
+
+            def run(s, acts, prior_noise):
+                it = iter(acts)
+                return rssm.imagine(s, lambda f: next(it), 4, prior_noise)
+
+            traj, _ = run(start, actions, eps)
+            eps_g = _act(rssm.rho_stoch, g, eps)
+            traj_g, _ = run(_transform_state(rssm, g, start), _act(rssm.rho_action, g, actions), eps_g)
             expected = _transform_state(rssm, g, traj)
             for field in ("h", "z", "mean", "std"):
                 _close(getattr(traj_g, field), getattr(expected, field), f"imagination.{field}, g={g}")
@@ -147,7 +162,8 @@ def test_heads_actor_and_critic(name):
             _close(std_g, std, f"actor std (invariant), g={g}")
             for head in (wm.reward_head, wm.cont_head, ac.critic.net):
                 _close(head(feat_g), head(feat), f"invariant head, g={g}")
-            _close(wm.obs_model.predictor(feat_g), _act(wm.obs_model.rho_embed, g, wm.obs_model.predictor(feat)),
+            _close(wm.obs_model.predictor(feat_g),
+                   _act(wm.obs_model.rho_embed, g, wm.obs_model.predictor(feat)),
                    f"embedding predictor, g={g}")
 
 
@@ -160,7 +176,7 @@ def _losses(agent, batch, post_noise, imag_noise):
     ac.return_scale.fill_(1.0)
     with agent.autocast():
         wm_loss, _, post = wm.loss(batch, noise=post_noise)
-        replay = {"feat": post.feat, **{k: batch[k].transpose(0, 1).float() for k in ("reward", "cont", "is_first")}}
+        replay = replayed(post, batch)
         actor_loss, critic_loss, metrics = ac.loss(wm, post.flatten(), noise=imag_noise, replay=replay)
     assert all(x.dtype == torch.float32 for x in (wm_loss, actor_loss, critic_loss))  # losses in float32
     scale = metrics["advantage_abs"].item()
@@ -177,7 +193,8 @@ def _assert_losses_invariant(agent, batch, rtol, what="", vector=False):
     B, T = batch["reward"].shape
     H, N = agent.cfg.horizon, B * T
     noise = torch.randn(T, B, rssm.rho_stoch.dim)
-    ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim), "action": torch.randn(H, N, rssm.rho_action.dim)}
+    ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim),
+                "action": torch.randn(H, N, rssm.rho_action.dim)}
     ref = _losses(agent, batch, noise, ac_noise)
     for g in agent.symmetry.group.elements:
         moved_noise = {"latent": _act(rssm.rho_stoch, g, ac_noise["latent"]),
@@ -206,7 +223,8 @@ def test_total_loss_is_invariant(name, product, precision, block_product):
     original = FourierProduct.apply
     with mock.patch.object(FourierProduct, "apply", lambda *a: calls.append(1) or original(*a)):
         _assert_losses_invariant(agent, batch, RTOL if precision == "float32" else BF16_RTOL, vector=True)
-    assert bool(calls) == (product == "fourier" and agent.symmetry.group.order > 1)  # the block-diagonal path ran
+    # the block-diagonal path ran
+    assert bool(calls) == (product == "fourier" and agent.symmetry.group.order > 1)
 
 
 @pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
@@ -226,7 +244,7 @@ def test_world_model_overfits_a_tiny_dataset(kind):
 @pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
 def test_one_full_update_gives_finite_gradients_everywhere(kind, name):
     torch.manual_seed(0)
-    agent = Agent(kind, SYMMETRIES[name], SMALL, embed_fields=EMBED_FIELDS, layout=_layout(name))
+    agent = Agent(kind, SYMMETRIES[name], SMALL, _layout(name), _rho_embed(kind, SYMMETRIES[name]))
     batch = _batch(agent)
     metrics = agent.train_step(batch)
     assert all(torch.isfinite(torch.as_tensor(v)).all() for v in metrics.values())
@@ -237,9 +255,12 @@ def test_one_full_update_gives_finite_gradients_everywhere(kind, name):
 
 
 def test_parameter_counts_stay_close_across_groups():
-    counts = {name: Agent("equidreamer", sym, layout=_layout(name, 64)).parameter_counts()
+    counts = {name: Agent("equidreamer", sym, layout=_layout(name, 64),
+                          rho_embed=_rho_embed("equidreamer", sym, 512)).parameter_counts()
               for name, sym in SYMMETRIES.items()}
-    plain = Agent("dreamer_plus", SYMMETRIES["cartpole D_1"]).parameter_counts()
+    plain_symmetry = SYMMETRIES["cartpole D_1"]
+    plain = Agent("dreamer_plus", plain_symmetry, rho_embed=_rho_embed("dreamer_plus", plain_symmetry, 512)
+                  ).parameter_counts()
     for name, c in counts.items():
         for module in ("model", "actor", "critic"):
             assert 0.7 < c[module] / plain[module] < 1.3, (name, module, c[module], plain[module])
@@ -253,10 +274,17 @@ def test_bad_agent_names_valid_ones():
 
 
 @pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
-def test_make_agent_for_declared_tasks(kind):
+def test_a_session_builds_the_agent_of_each_declared_task(kind):
     for task, group in [("cartpole_swingup", "D_1"), ("reacher_easy", "D_2"), ("block_pulling", "C_4")]:
-        agent = make_agent(task, kind, SMALL)
-        assert str(agent.symmetry.group) == (group if kind == "equidreamer" else "C_1")
+        cfg = TrainConfig(task=task, agent=kind, model=SMALL, encoder=EncoderConfig(weights="random"))
+        session = Session(cfg, torch.device("cpu"))
+        try:
+            agent = session.agent
+            assert str(agent.symmetry.group) == (group if kind == "equidreamer" else "C_1")
+            if session.encoder is not None:  # the encoder's output is the embedding the model predicts
+                assert agent.world_model.obs_model.image_dim == session.encoder.rho_out.dim
+        finally:
+            session.close()
 
 
 def test_imagined_dynamics_see_actions_clipped_like_the_environment():
@@ -267,8 +295,8 @@ def test_imagined_dynamics_see_actions_clipped_like_the_environment():
     _, _, post = wm.loss(batch)
     N, H = post.flatten().h.shape[0], agent.cfg.horizon
     seen = []
-    original = rssm.img_step
-    with mock.patch.object(rssm, "img_step", lambda s, a, eps: seen.append(a) or original(s, a, eps)):
+    original = rssm.imagine_step
+    with mock.patch.object(rssm, "imagine_step", lambda s, a, eps: seen.append(a) or original(s, a, eps)):
         ac.loss(wm, post.flatten(), noise={"latent": torch.randn(H, N, rssm.rho_stoch.dim),
                                            "action": 10 * torch.randn(H, N, rssm.rho_action.dim)})
     actions = torch.stack(seen)

@@ -1,4 +1,4 @@
-"""The frozen frame-averaged ResNet-18 (issue 6): weight loading, sources, equivariance."""
+"""The frozen frame-averaged ResNet-18: weight loading, sources, equivariance."""
 import sys
 import urllib.error
 from pathlib import Path
@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from dreamer.encoder import (
-    EncoderConfig, EncoderWeightsError, build_encoder, cache_path, imagenet_weights, load_resnet_weights,
-)
+from dreamer.config import EncoderConfig, TrainConfig
+from dreamer.encoder import EncoderWeightsError, build_encoder, imagenet_weights, load_resnet_weights
+from dreamer.pretrain_encoder import cache_path
 from dreamer.resnet import ResNet18
 from groups import C, D, transform_image
 
@@ -63,7 +63,8 @@ def test_hub_cache_is_found(offline):
     checkpoints = offline / "torch_home" / "hub" / "checkpoints"
     checkpoints.mkdir(parents=True)
     _torchvision_like_file(checkpoints / "resnet18-f37072fd.pth")
-    assert build_encoder(EncoderConfig(weights="auto"), D(1), task="cartpole_swingup").source.startswith("imagenet")
+    assert (build_encoder(EncoderConfig(weights="auto"), D(1), task="cartpole_swingup")
+            .source.startswith("imagenet"))
 
 
 def test_bad_weight_files_give_one_clear_error(offline):
@@ -107,10 +108,12 @@ def test_encoder_is_frozen():
 def test_default_offline_path_builds_and_then_reuses_the_in_domain_encoder(offline, monkeypatch):
     from dreamer import pretrain_encoder
 
-    cfg = EncoderConfig(cache_dir=str(offline / "cache"), pretrain_frames=24, pretrain_steps=2, pretrain_batch=4)
+    cfg = EncoderConfig(cache_dir=str(offline / "cache"), pretrain_frames=24, pretrain_steps=2,
+                        pretrain_batch=4)
     said = []
     first = build_encoder(cfg, D(1), "cartpole_swingup", log=said.append)
-    assert said[0].startswith("ImageNet weights not available") and "in-domain encoder for cartpole_swingup" in said[0]
+    assert (said[0].startswith("ImageNet weights not available")
+            and "in-domain encoder for cartpole_swingup" in said[0])
     assert first.source.startswith("in_domain") and len(list((offline / "cache").glob("*.pt"))) == 1
 
     def must_not_run(*args, **kwargs):
@@ -121,8 +124,6 @@ def test_default_offline_path_builds_and_then_reuses_the_in_domain_encoder(offli
     frames = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
     assert torch.equal(first(frames), second(frames))
     # other settings or another task → another cache entry, never a stale one
-    from dreamer.encoder import cache_path
-
     other = EncoderConfig(cache_dir=cfg.cache_dir, pretrain_frames=24, pretrain_steps=3, pretrain_batch=4)
     assert len({cache_path(cfg, "cartpole_swingup"), cache_path(other, "cartpole_swingup"),
                 cache_path(cfg, "reacher_easy")}) == 3
@@ -141,15 +142,15 @@ def test_building_the_encoder_leaves_the_run_seed_stream_alone():
     """The encoder draws from its own seed on a forked generator: runs of different seeds keep
     different noise afterwards (exploration, posterior and imagination samples), the same seed the
     same noise, and the encoder itself depends only on encoder.seed."""
-    from dreamer import make_agent
+    from dreamer.session import Session
 
     draws, weights = [], []
     for seed in (0, 1, 0):
         torch.manual_seed(seed)
-        make_agent("cartpole_swingup", "equidreamer")
-        encoder = build_encoder(EncoderConfig(weights="random"), D(1))
+        session = Session(TrainConfig(encoder=EncoderConfig(weights="random")), torch.device("cpu"))
+        session.close()
         draws.append(torch.randn(8))
-        weights.append(next(encoder.parameters()).detach().clone())
+        weights.append(next(session.encoder.parameters()).detach().clone())
     assert not torch.equal(draws[0], draws[1]) and torch.equal(draws[0], draws[2])
     assert torch.equal(weights[0], weights[1])
 
@@ -157,7 +158,13 @@ def test_building_the_encoder_leaves_the_run_seed_stream_alone():
 def test_pretraining_frames_from_drawn_states(capsys):
     from dreamer import pretrain_encoder
 
-    frames, symmetry = pretrain_encoder.collect_frames("cartpole_swingup", 6, seed=0, source="states")
+    import envs
+
+    env = envs.make("cartpole_swingup")
+    try:
+        frames = pretrain_encoder.collect_frames(env, 6, seed=0, source="states")
+    finally:
+        env.close()
     assert frames.shape == (6, 3, 64, 64) and frames.dtype == torch.uint8
     assert len({f.numpy().tobytes() for f in frames}) == 6  # every frame a different scene
     # the default source keeps the cache key earlier encoders were stored under
@@ -181,4 +188,5 @@ def test_resnet_matches_torchvision_on_a_committed_fixture():
     with torch.no_grad():
         ours = net.eval()(resnet_formula.image())  # normalises internally, as torchvision's users do outside
     assert reference["torchvision"].startswith("0.29")
-    torch.testing.assert_close(ours, reference["features"], rtol=1e-5, atol=1e-5 * reference["features"].abs().max().item())
+    torch.testing.assert_close(ours, reference["features"], rtol=1e-5,
+                               atol=1e-5 * reference["features"].abs().max().item())

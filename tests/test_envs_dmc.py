@@ -1,4 +1,4 @@
-"""DMC pixel tasks (issue 3): spaces, seeding, step counts, the declared symmetries against the real
+"""DMC pixel tasks: spaces, seeding, step counts, the declared symmetries against the real
 simulator (actions, dynamics, rewards, frames), the audit CLI and the errors users can make."""
 from __future__ import annotations
 
@@ -17,13 +17,18 @@ import envs
 import envs.dmc as dmc
 from envs.audit import main as audit_main
 from envs.dmc.domains import DOMAINS, SPLIT, StateMap
-from envs.dmc.equivariance import dynamics_error, image_error, sample_states, state_error
+from envs.dmc.equivariance import dynamics_error, image_error, sample_states
 from envs.dmc.render import standard_frames
 from groups import C, D
 
-ACTION_DIM = {"cartpole_swingup": 1, "acrobot_swingup": 1, "cup_catch": 2, "reacher_easy": 2, "reacher_hard": 2}
-GROUP = {"cartpole_swingup": D(1), "acrobot_swingup": D(1), "cup_catch": D(1), "reacher_easy": D(2), "reacher_hard": D(2)}
-EXACT_BOUND = 0.1  # mean |render(g·s) − g·render(s)| on 0–255, the issue's bound
+ACTION_DIM = {
+    "cartpole_swingup": 1, "acrobot_swingup": 1, "cup_catch": 2, "reacher_easy": 2, "reacher_hard": 2
+}
+GROUP = {
+    "cartpole_swingup": D(1), "acrobot_swingup": D(1), "cup_catch": D(1), "reacher_easy": D(2),
+    "reacher_hard": D(2),
+}
+EXACT_BOUND = 0.1  # the required bound on mean |render(g·s) − g·render(s)|, on 0–255
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +64,9 @@ def test_tasks_are_the_suites_and_import_without_mujoco():
 
 @pytest.mark.parametrize("preset, expected", [(None, "egl"), ("osmesa", "osmesa")])
 def test_mujoco_gl_defaults_to_egl_unless_set(preset, expected):
-    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"} | ({"MUJOCO_GL": preset} if preset else {})
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"} | (
+        {"MUJOCO_GL": preset} if preset else {}
+    )
     out = subprocess.run([sys.executable, "-c", "import os, envs.dmc; print(os.environ['MUJOCO_GL'])"],
                          env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == expected
@@ -72,7 +79,9 @@ def test_spaces_match_the_declaration(standard, task):
     obs, info = env.reset(seed=0)
     space = env.observation_space["image"]
     assert space.shape == (3, 64, 64) and space.dtype == np.uint8
-    assert obs["image"].shape == (3, 64, 64) and obs["image"].dtype == np.uint8 and obs in env.observation_space
+    assert (
+        obs["image"].shape == (3, 64, 64) and obs["image"].dtype == np.uint8 and obs in env.observation_space
+    )
     assert env.action_space.shape == (ACTION_DIM[task],) and env.action_space.dtype == np.float32
     assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
     symmetry = env.unwrapped.symmetry
@@ -176,7 +185,10 @@ def test_state_maps_are_a_group_action(name, data):
     s = {"physics_state": np.array(values[: 2 * n])}
     if domain.target_geom:
         s["target_position"] = np.array(values[2 * n :])
-    g, h = data.draw(st.sampled_from(domain.group.elements)), data.draw(st.sampled_from(domain.group.elements))
+    g, h = (
+        data.draw(st.sampled_from(domain.group.elements)),
+        data.draw(st.sampled_from(domain.group.elements)),
+    )
     a, b = domain.state(g, domain.state(h, s)), domain.state(g * h, s)
     diff = a["physics_state"] - b["physics_state"]
     if name == "reacher":  # its maps add π to the shoulder angle: compositions agree modulo 2π
@@ -201,7 +213,9 @@ def test_pixel_action_is_the_declared_flip(standard, task):
     f = G.element(0, 1)
     np.testing.assert_array_equal(symmetry.transform_observation(f, obs)["image"], obs["image"][..., ::-1])
     if G.n == 2:
-        np.testing.assert_array_equal(symmetry.transform_observation(G.element(1, 1), obs)["image"], obs["image"][:, ::-1])
+        np.testing.assert_array_equal(
+            symmetry.transform_observation(G.element(1, 1), obs)["image"], obs["image"][:, ::-1]
+        )
 
 
 @pytest.mark.parametrize("task", dmc.PAPER_TASKS)
@@ -215,7 +229,9 @@ def test_dynamics_and_rewards_are_symmetric(standard, states, task):
             assert dynamics <= 1e-9 and reward <= 1e-9, (g, dynamics, reward)
 
 
-@pytest.mark.parametrize("task", ["cartpole_balance", "cartpole_two_poles", "cartpole_three_poles", "acrobot_swingup_sparse"])
+@pytest.mark.parametrize(
+    "task", ["cartpole_balance", "cartpole_two_poles", "cartpole_three_poles", "acrobot_swingup_sparse"]
+)
 def test_other_tasks_of_a_domain_share_its_symmetry(task):
     env = dmc.make(task)
     symmetry = env.unwrapped.symmetry
@@ -274,7 +290,9 @@ def test_audit_rows():
     assert all(list(row) == list(rows[0]) for row in rows)
     assert all(isinstance(v, float) for row in rows for k, v in row.items() if k != "element")
     assert all(row["image MAE, exact, worst frame"] <= EXACT_BOUND for row in rows)
-    assert all(row["dynamics max error (20 steps)"] <= 1e-9 and row["reward max error"] <= 1e-9 for row in rows)
+    assert all(
+        row["dynamics max error (20 steps)"] <= 1e-9 and row["reward max error"] <= 1e-9 for row in rows
+    )
     assert rows[0]["image MAE, standard"] == 0 and min(row["image MAE, standard"] for row in rows[1:]) > 1
 
 
@@ -287,10 +305,10 @@ def test_audit_cli_prints_the_table(capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["task=cartpole_swingupp"], "valid tasks: "),
-    ([], "missing task=NAME"),
+    ([], "give task=<name>"),
     (["task=cup_catch", "sample=3"], "valid keys: task, samples, seed, steps"),
-    (["task=cup_catch", "steps=0"], "steps must be an integer >= 1"),
-    (["task=cup_catch", "seed=x"], "seed must be an integer >= 0"),
+    (["task=cup_catch", "steps=0"], "steps must be >= 1, got 0"),
+    (["task=cup_catch", "seed=x"], "seed must be int, got 'x'"),
     (["cup_catch"], "arguments are key=value"),
 ])
 def test_audit_cli_user_errors_are_one_line(capsys, argv, message):

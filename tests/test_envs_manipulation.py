@@ -1,4 +1,4 @@
-"""The pybullet manipulation tasks (issue 4): API, seeding, experts, C_4 symmetry, the POMDP's fixed block."""
+"""The pybullet manipulation tasks: API, seeding, experts, C_4 symmetry, the POMDP's fixed block."""
 import itertools
 import math
 
@@ -63,7 +63,7 @@ def test_gymnasium_api_checker(task):
 
 @pytest.mark.parametrize("task", manipulation.TASKS)
 def test_gym_make_and_project_factory(task):
-    # The issue's one-liner: gymnasium imports the module named before the colon, registering the ids.
+    # A one-line gym.make: gymnasium imports the module named before the colon, registering the ids.
     wrapped = gym.make(f"envs.manipulation:EquiDreamer/{task}-v0")
     obs, _ = wrapped.reset(seed=0)
     assert wrapped.observation_space.contains(obs)
@@ -90,7 +90,10 @@ def test_episode_limit_and_action_repeat():
     env.reset(seed=0)
     still = np.array([1, 0, 0, 0, 0], np.float32)
     x0 = env.observation()["gripper"][2]
-    results = [env.step(np.array([1, 1, 0, 0, 0], np.float32))[1:4] for _ in range(2)] + [env.step(still)[1:4]]
+    results = (
+        [env.step(np.array([1, 1, 0, 0, 0], np.float32))[1:4] for _ in range(2)]
+        + [env.step(still)[1:4]]
+    )
     assert [truncated for _, _, truncated in results] == [False, False, True]
     assert all(reward == 0.0 and not terminated for reward, terminated, _ in results)
     # Two steps of dx = 1 with action repeat 2: four moves of MOVE each.
@@ -150,12 +153,18 @@ def test_declared_actions_are_representations(env):
         for key in obs:
             np.testing.assert_array_equal(gh_obs[key], g_h_obs[key])
         np.testing.assert_array_equal(
-            symmetry.transform_action(g * h, action), symmetry.transform_action(g, symmetry.transform_action(h, action))
+            symmetry.transform_action(g * h, action),
+            symmetry.transform_action(g, symmetry.transform_action(h, action)),
         )
     r = G.elements[1]
     # (p, dx, dy, dz, dθ) → (p, −dy, dx, dz, dθ); the gripper's (x, y) turns, (cos 2θ, sin 2θ) flips sign.
-    np.testing.assert_array_equal(symmetry.transform_action(r, action), action[[0, 2, 1, 3, 4]] * [1, -1, 1, 1, 1])
-    np.testing.assert_allclose(symmetry.transform_observation(r, obs)["gripper"], obs["gripper"][[0, 1, 3, 2, 4, 5]] * [1, 1, -1, 1, -1, -1])
+    np.testing.assert_array_equal(
+        symmetry.transform_action(r, action), action[[0, 2, 1, 3, 4]] * [1, -1, 1, 1, 1]
+    )
+    np.testing.assert_allclose(
+        symmetry.transform_observation(r, obs)["gripper"],
+        obs["gripper"][[0, 1, 3, 2, 4, 5]] * [1, 1, -1, 1, -1, -1],
+    )
 
 
 def test_camera_axes_and_height_units():
@@ -168,8 +177,13 @@ def test_camera_axes_and_height_units():
     scene.add_box([0.01, 0.01, 0.03], [0.0, 0.1])  # 6 cm tall, above the centre (+y)
     image = scene.height_map()[0]
     pixel = 2 * HALF_VIEW / 64
-    col = lambda x: int((x + HALF_VIEW) / pixel)
-    row = lambda y: int((HALF_VIEW - y) / pixel)
+
+    def col(x):
+        return int((x + HALF_VIEW) / pixel)
+
+    def row(y):
+        return int((HALF_VIEW - y) / pixel)
+
     assert image[row(0.0), col(0.1)] == pytest.approx(0.04, abs=1e-4)
     assert image[row(0.1), col(0.0)] == pytest.approx(0.06, abs=1e-4)
     assert image[row(0.1), col(0.1)] == pytest.approx(0.0, abs=1e-4)  # the table top
@@ -274,7 +288,10 @@ def test_pomdp_observation_does_not_tell_the_blocks_apart(pomdp):
     scene.clear()
     (a, b) = state["objects"][:, :2]
     yaws = [2 * math.atan2(q[2], q[3]) for q in state["objects"][:, 3:7]]
-    pomdp.task.blocks = [scene.add_box([0.02] * 3, xy, yaw, mass=0.1 if i == fixed else 0.0) for i, (xy, yaw) in enumerate(zip((a, b), yaws))]
+    pomdp.task.blocks = [
+        scene.add_box([0.02] * 3, xy, yaw, mass=0.1 if i == fixed else 0.0)
+        for i, (xy, yaw) in enumerate(zip((a, b), yaws))
+    ]
     scene.place_gripper(*state["gripper"][:4, 0], MAX_OPENING)
     swapped = pomdp.observation()
     np.testing.assert_array_equal(swapped["image"], obs["image"])

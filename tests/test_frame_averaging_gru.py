@@ -8,7 +8,8 @@ from torch import nn
 from equinn import EquivariantGRUCell, FrameAveraging, expand_once
 from groups import C, D, transform_image
 from strategies import (
-    MODES, act, assert_close_equivariant, dtypes, every_element, groups_, image_groups, in_mode, representations,
+    MODES, act, assert_close_equivariant, dtypes, every_element, groups_, image_groups, in_mode,
+    representations,
 )
 
 
@@ -123,7 +124,9 @@ def test_gru_large_batches_in_the_fourier_basis_match_dense(G, block_product):
     with torch.no_grad():
         for g in G.elements:
             lhs = cell(act(cell.rho_input, g, x), act(cell.rho_hidden, g, h))
-            assert_close_equivariant(lhs, act(cell.rho_hidden, g, cell(x, h)), torch.cat([x, h], -1), f"g={g}")
+            assert_close_equivariant(
+                lhs, act(cell.rho_hidden, g, cell(x, h)), torch.cat([x, h], -1), f"g={g}"
+            )
 
 
 def test_gru_refuses_hidden_fields_without_pointwise_gates():

@@ -54,7 +54,11 @@ def test_representations_are_homomorphisms(G, data):
     rho = data.draw(representations(G))
     for g, h in itertools.product(G.elements, repeat=2):
         np.testing.assert_allclose(rho(g * h), rho(g) @ rho(h), atol=1e-12)
-    np.testing.assert_allclose(np.einsum("gij,gkj->gik", rho.matrices, rho.matrices), np.broadcast_to(np.eye(rho.dim), rho.matrices.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("gij,gkj->gik", rho.matrices, rho.matrices),
+        np.broadcast_to(np.eye(rho.dim), rho.matrices.shape),
+        atol=1e-12,
+    )
     assert rho.dim == sum(c.dim for c in rho.components)
 
 
@@ -82,7 +86,10 @@ def test_decomposition_by_characters(G, data):
 
 @given(groups_(), st.data())
 def test_intertwiner_dimension_and_constraint(G, data):
-    rho_in, rho_out = data.draw(representations(G, max_components=3)), data.draw(representations(G, max_components=3))
+    rho_in, rho_out = (
+        data.draw(representations(G, max_components=3)),
+        data.draw(representations(G, max_components=3)),
+    )
     basis = intertwiner_basis(rho_in, rho_out)
     assert len(basis) == intertwiner_dim(rho_in, rho_out)
     if len(basis):
@@ -123,7 +130,9 @@ def test_image_action_is_a_group_action(G, data):
     lhs = transform_image(g * h, x, rho)
     rhs = transform_image(g, transform_image(h, x, rho), rho)
     torch.testing.assert_close(lhs, rhs, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(transform_image(g, x.numpy(), rho), transform_image(g, x, rho).numpy(), atol=1e-12)
+    np.testing.assert_allclose(
+        transform_image(g, x.numpy(), rho), transform_image(g, x, rho).numpy(), atol=1e-12
+    )
 
 
 def test_errors_name_what_is_wrong():

@@ -5,12 +5,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from equinn import (
-    EquivariantLayerNorm, EquivariantMLP, GroupPooling, InvariantProjection, NormNonlinearity, PointwiseNonlinearity,
+    EquivariantLayerNorm, EquivariantMLP, GroupPooling, InvariantProjection, NormNonlinearity,
+    PointwiseNonlinearity,
 )
 from groups import C, D
-from strategies import (
-    MODES, act, assert_close_equivariant, dtypes, every_element, groups_, in_mode, representations, rounding_error,
-)
+from strategies import MODES, assert_equivariant, dtypes, every_element, groups_, in_mode, representations
 
 
 def _perturb(module):
@@ -20,14 +19,9 @@ def _perturb(module):
 
 
 def _check(module, rho_in, rho_out, G, dtype, mode="train", batch=6):
-    """f(ρ_in(g) x) = ρ_out(g) f(x) at every element g of G."""
+    """f(ρ_in(g) x) = ρ_out(g) f(x) at every element g of G (``equinn.testing.assert_equivariant``)."""
     x = torch.randn(batch, rho_in.dim, dtype=dtype) * 2
-    with torch.no_grad():
-        fx = module(x)
-        for g in every_element(G, mode, dtype):
-            gx = act(rho_in, g, x)
-            assert_close_equivariant(module(gx), act(rho_out, g, fx), x, f"{module.__class__.__name__} g={g}",
-                                     rounding_error(module, [x, gx]))
+    assert_equivariant(module, rho_in, rho_out, x, elements=every_element(G, mode, dtype))
 
 
 @dtypes
@@ -101,7 +95,9 @@ def test_mlp(G, data, dtype, mode):
 
 def test_mlp_export_identical_and_gradients_reach_every_parameter():
     G = D(2)
-    mlp = EquivariantMLP(G.standard + G.trivial, G.regular * 2 + G.irrep(1, 0), hidden=G.regular * 4, layers=2)
+    mlp = EquivariantMLP(
+        G.standard + G.trivial, G.regular * 2 + G.irrep(1, 0), hidden=G.regular * 4, layers=2
+    )
     x = torch.randn(5, 3)
     assert torch.equal(mlp.export()(x), mlp(x))
     norm_nl = NormNonlinearity(G.regular * 2 + G.irrep(1, 0))
@@ -124,8 +120,10 @@ def test_bad_construction_names_the_problem():
 
 
 def _layers_of(G):
-    from equinn import (EquivariantConv1x1, EquivariantGRUCell, EquivariantLayerNorm, EquivariantLinear,
-                        EquivariantMLP, GroupPooling, InvariantProjection, NormNonlinearity, PointwiseNonlinearity)
+    from equinn import (
+        EquivariantConv1x1, EquivariantGRUCell, EquivariantLayerNorm, EquivariantLinear, EquivariantMLP,
+        GroupPooling, InvariantProjection, NormNonlinearity, PointwiseNonlinearity,
+    )
 
     rho = G.regular * 2 + G.trivial
     return {
@@ -156,7 +154,8 @@ def test_every_layer_refuses_a_wrong_width_naming_both(name, delta):
 
 
 def test_norm_nonlinearity_with_extra_columns_is_refused():
-    """A 3-dimensional representation given 5 columns used to return uninitialised columns 3–4."""
+    """A 3-dimensional representation given 5 columns is refused, not answered with uninitialised
+    columns 3–4."""
     from equinn import NormNonlinearity
 
     with pytest.raises(ValueError, match="expects 3 input features"):

@@ -9,7 +9,10 @@ from hypothesis import strategies as st
 
 from equinn import EquivariantConv1x1, EquivariantLinear, expand_once
 from groups import C, D, transform_image
-from strategies import MODES, act, assert_close_equivariant, dtypes, every_element, groups_, image_groups, in_mode, representations
+from strategies import (
+    MODES, act, assert_close_equivariant, dtypes, every_element, groups_, image_groups, in_mode,
+    representations,
+)
 
 
 def _randomise_bias(layer):
@@ -30,14 +33,19 @@ def test_linear_equivariance(G, data, dtype, mode):
     with torch.no_grad():
         fx = f(x)
         for g in every_element(G, mode, dtype):
-            assert_close_equivariant(f(act(rho_in, g, x)), act(rho_out, g, fx), x, f"{rho_in}→{rho_out}, g={g}")
+            assert_close_equivariant(
+                f(act(rho_in, g, x)), act(rho_out, g, fx), x, f"{rho_in}→{rho_out}, g={g}"
+            )
 
 
 @dtypes
 @MODES
 @given(G=image_groups(), data=st.data())
 def test_conv1x1_equivariance_moves_pixels_too(G, data, dtype, mode):
-    rho_in, rho_out = data.draw(representations(G, max_components=3)), data.draw(representations(G, max_components=3))
+    rho_in, rho_out = (
+        data.draw(representations(G, max_components=3)),
+        data.draw(representations(G, max_components=3)),
+    )
     layer = EquivariantConv1x1(rho_in, rho_out).to(dtype)
     _randomise_bias(layer)
     f = in_mode(layer, mode)
@@ -45,7 +53,9 @@ def test_conv1x1_equivariance_moves_pixels_too(G, data, dtype, mode):
     with torch.no_grad():
         fx = f(x)
         for g in every_element(G, mode, dtype):
-            assert_close_equivariant(f(transform_image(g, x, rho_in)), transform_image(g, fx, rho_out), x, f"g={g}")
+            assert_close_equivariant(
+                f(transform_image(g, x, rho_in)), transform_image(g, fx, rho_out), x, f"g={g}"
+            )
 
 
 @given(groups_(), st.data())
@@ -108,7 +118,9 @@ def test_eval_caches_expansion_until_parameters_change():
             layer.coefficients.add_(1.0)  # an in-place change invalidates the cache
             y1 = layer(x)
             assert expand.call_count == 2 and not torch.equal(y0, y1)
-        layer.load_state_dict({k: v.clone() for k, v in EquivariantLinear(G.regular * 4, G.regular * 4).state_dict().items()})
+        layer.load_state_dict(
+            {k: v.clone() for k, v in EquivariantLinear(G.regular * 4, G.regular * 4).state_dict().items()}
+        )
         with torch.no_grad():
             layer(x)
         assert expand.call_count == 3
@@ -194,7 +206,9 @@ def test_fourier_product_matches_dense_and_is_equivariant(G, mode, out, block_pr
         assert (a - b).norm() <= 1e-12 * b.norm()
     with torch.no_grad():
         for g in G.elements:
-            assert_close_equivariant(layer(act(layer.rho_in, g, x)), act(layer.rho_out, g, layer(x)), x, f"g={g}")
+            assert_close_equivariant(
+                layer(act(layer.rho_in, g, x)), act(layer.rho_out, g, layer(x)), x, f"g={g}"
+            )
     small = x[: MIN_ROWS // 2].detach()  # below the threshold: the dense product, identical to export()
     assert torch.equal(layer(small), layer.export()(small))
 
@@ -202,14 +216,19 @@ def test_fourier_product_matches_dense_and_is_equivariant(G, mode, out, block_pr
 def test_fourier_product_only_out_of_regular_fields_into_irreps_and_regular_fields():
     from equinn.fourier import FourierProduct
 
-    for rho_in, rho_out in [(D(1).regular * 362, D(1).regular * 362), (C(4).regular * 64, C(4).trivial * 255),
-                            (C(4).regular * 8, C(4).trivial + C(4).standard + C(4).trivial * 2),  # the C_4 actor
-                            (D(3).regular * 8, D(3).regular * 8 + D(3).standard)]:  # standard = irrep(1, 1)
+    for rho_in, rho_out in [
+        (D(1).regular * 362, D(1).regular * 362),
+        (C(4).regular * 64, C(4).trivial * 255),
+        (C(4).regular * 8, C(4).trivial + C(4).standard + C(4).trivial * 2),  # the C_4 actor
+        (D(3).regular * 8, D(3).regular * 8 + D(3).standard),  # standard = irrep(1, 1)
+    ]:
         assert EquivariantLinear(rho_in, rho_out).fourier is not None, (rho_in, rho_out)
-    for rho_in, rho_out in [(C(1).regular * 64, C(1).regular * 64),  # nothing to split
-                            (D(1).regular * 64 + D(1).irrep(1, 0), D(1).regular * 64),  # an irrep input
-                            (D(2).regular * 8, D(2).regular * 8 + D(2).standard),  # D_2's standard: two irreps
-                            (C(2).regular * 8, C(2).standard)]:
+    for rho_in, rho_out in [
+        (C(1).regular * 64, C(1).regular * 64),  # nothing to split
+        (D(1).regular * 64 + D(1).irrep(1, 0), D(1).regular * 64),  # an irrep input
+        (D(2).regular * 8, D(2).regular * 8 + D(2).standard),  # D_2's standard: two irreps
+        (C(2).regular * 8, C(2).standard),
+    ]:
         assert not FourierProduct.applies(rho_in, rho_out), (rho_in, rho_out)
         assert EquivariantLinear(rho_in, rho_out).fourier is None, (rho_in, rho_out)
 
@@ -236,7 +255,10 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     with torch.no_grad():
         layer(torch.randn(2048, 32))  # forward only, another bucket: measured slower → dense
     layer(torch.randn(100, 32))  # below MIN_ROWS
-    assert measured == [(512, torch.float32, torch.device("cpu"), True), (2048, torch.float32, torch.device("cpu"), False)]
+    assert measured == [
+        (512, torch.float32, torch.device("cpu"), True),
+        (2048, torch.float32, torch.device("cpu"), False),
+    ]
     assert len(calls) == 2
     stored = json.loads((tmp_path / "block_product.json").read_text())
     (choices,) = stored.values()

@@ -9,7 +9,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def _rows():
     for line in (ROOT / "docs" / "paper.md").read_text().splitlines():
         if line.startswith("| eq") or line.startswith("| alg") or line.startswith("| table"):
-            yield [cell.strip() for cell in re.split(r"(?<!\\)\|", line.strip("|"))]  # "\|" is a pipe inside a cell
+            # "\|" is a pipe inside a cell
+            yield [cell.strip() for cell in re.split(r"(?<!\\)\|", line.strip("|"))]
 
 
 def test_every_tagged_file_keeps_its_tag_and_every_test_exists():

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dreamer import runtime
-from envs import UserError
+from cli import UserError
 from equinn import EquivariantGRUCell, EquivariantLayerNorm, EquivariantLinear, EquivariantMLP, expand_once
 from strategies import act, groups_, representations
 
@@ -35,7 +35,9 @@ def test_linear_and_norm_in_bfloat16_are_equivariant_to_its_rounding(G, data, pr
 
     previous = equinn.fourier.set_block_product(product)
     try:
-        rho_in = G.regular * data.draw(st.integers(1, 3)) if product == "always" else data.draw(representations(G))
+        rho_in = (
+            G.regular * data.draw(st.integers(1, 3)) if product == "always" else data.draw(representations(G))
+        )
         rho_out = data.draw(representations(G))
         layer, norm = EquivariantLinear(rho_in, rho_out), EquivariantLayerNorm(rho_out)
         with torch.no_grad():

@@ -38,7 +38,8 @@ def test_resume_at_an_episode_boundary_equals_the_uninterrupted_run(tmp_path, ca
     for name, opt in a["optimizers"].items():
         for slot, moments in opt["state"].items():
             for key, value in moments.items():
-                assert torch.equal(value, b["optimizers"][name]["state"][slot][key]), f"{name} optimiser {slot}.{key}"
+                assert torch.equal(value, b["optimizers"][name]["state"][slot][key]), (
+                    f"{name} optimiser {slot}.{key}")
     assert torch.equal(a["rng"]["torch"], b["rng"]["torch"]) and a["rng"]["numpy"] == b["rng"]["numpy"]
     after = _rows_after(whole, 1000)
     assert any("loss/world_model" in r for r in after) and after == _rows_after(parts, 1000)
@@ -89,7 +90,8 @@ def test_a_run_of_nan_losses_stops_naming_the_last_good_checkpoint(tmp_path, mon
     assert train.main([*TINY, "task=cartpole_swingup", "max_nonfinite=3", f"logdir={run}"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and err[0].startswith("resuming")  # the resume notice, then one line
-    assert "3 updates in a row had a non-finite loss" in err[1] and f"{run / 'checkpoint.pt'} at 80 env steps" in err[1]
+    assert ("3 updates in a row had a non-finite loss" in err[1]
+            and f"{run / 'checkpoint.pt'} at 80 env steps" in err[1])
     assert (run / "checkpoint.pt").read_bytes() == good
 
 
@@ -109,11 +111,13 @@ def test_a_full_disk_stops_with_one_line_and_keeps_the_previous_checkpoint(tmp_p
     capsys.readouterr()
     assert train.main([*TINY, "task=cartpole_swingup", "steps=160", f"logdir={run}"]) == 1
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert err.startswith("error: no space left on the device of") and "the previous checkpoint is intact" in err
+    assert (err.startswith("error: no space left on the device of")
+            and "the previous checkpoint is intact" in err)
     assert (run / "checkpoint.pt").read_bytes() == good
     assert not list(run.glob("*.tmp"))
     monkeypatch.setattr(torch, "save", original)
-    assert train.main([*TINY, "task=cartpole_swingup", "steps=160", f"logdir={run}"]) == 0  # space freed: resumes
+    # space freed: resumes
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=160", f"logdir={run}"]) == 0
     assert _state(run)["counters"]["env_steps"] == 160
 
 
@@ -134,6 +138,23 @@ def test_seeds_draw_different_exploration_noise(tmp_path, monkeypatch, capsys):
     eps = []
     for i, seed in enumerate((0, 1, 0)):
         first.clear()
-        assert train.main([*TINY, "task=cartpole_swingup", "steps=72", f"seed={seed}", f"logdir={tmp_path / str(i)}"]) == 0
+        assert train.main([*TINY, "task=cartpole_swingup", "steps=72", f"seed={seed}",
+                           f"logdir={tmp_path / str(i)}"]) == 0
         eps.append(first[0])
     assert not torch.allclose(eps[0], eps[1]) and torch.allclose(eps[0], eps[2])
+
+
+def test_a_sitting_killed_before_its_first_checkpoint_leaves_nothing_behind(tmp_path):
+    """A fresh start in a logdir without a checkpoint (an earlier sitting died before writing one)
+    drops that sitting's logged rows and replay chunks: every step is logged and stored once."""
+    run = tmp_path / "run"
+    (run / "replay").mkdir(parents=True)
+    stale_row = {"env_steps": 40, "wall_s": 1.0, "train/return": 5.0}
+    (run / "metrics.jsonl").write_text(json.dumps(stale_row) + "\n")
+    stale = run / "replay" / f"{5000:012d}-{6024:012d}.npz"
+    stale.write_bytes(b"left by the killed sitting")
+    assert train.main([*TINY, "task=cartpole_swingup", "steps=80", f"logdir={run}"]) == 0
+    rows = read_jsonl(run / "metrics.jsonl")
+    assert not any("train/return" in r for r in rows)  # the stale row is gone (no episode ends by step 80)
+    kinds = [(r["env_steps"], tuple(sorted(r))) for r in rows]
+    assert len(kinds) == len(set(kinds)) and not stale.exists()

@@ -43,7 +43,9 @@ def test_restore_after_a_crash_and_at_a_checkpoint(tmp_path):
     # resume from a checkpoint taken at step 130: later steps are dropped from memory and disk
     at_checkpoint = Replay(60, SPEC, tmp_path, chunk=16)
     at_checkpoint.restore(total=130)
-    assert at_checkpoint.total == 130 and {int(v) for v in at_checkpoint.data["reward"]} == set(range(70, 130))
+    assert at_checkpoint.total == 130 and (
+        {int(v) for v in at_checkpoint.data["reward"]} == set(range(70, 130))
+    )
     for t in range(130, 140):
         at_checkpoint.add(_step(t))
     at_checkpoint.flush()

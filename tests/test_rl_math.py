@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from dreamer import Agent, ModelConfig
-from dreamer.actor_critic import ActorCritic, actor_loss, clip_action, lambda_returns, return_range
+from dreamer.actor_critic import actor_loss, clip_action, lambda_returns, return_range
+from dreamer.agent import replayed
 from dreamer.config import RECIPES, recipe
 from dreamer.distributions import TwoHot, gaussian_kl, symexp, symlog
 from equinn import EquivariantGRUCell
@@ -24,11 +25,13 @@ def test_lambda_returns_by_hand():
     # R_2 = v_2 = 20; R_1 = 2 + .9·.5·(.5·20 + .5·20) = 11; R_0 = 1 + .9·1·(.5·10 + .5·11) = 10.45
     assert lambda_returns(reward, cont, value, 0.9, 0.5).tolist() == pytest.approx([10.45, 11.0])
     # λ = 1: discounted rewards bootstrapped by the last value; λ = 0: one-step TD targets
-    assert lambda_returns(reward, cont, value, 0.9, 1.0).tolist() == pytest.approx([1 + 0.9 * (2 + 0.45 * 20), 11.0])
+    assert lambda_returns(reward, cont, value, 0.9, 1.0).tolist() == pytest.approx(
+        [1 + 0.9 * (2 + 0.45 * 20), 11.0])
     assert lambda_returns(reward, cont, value, 0.9, 0.0).tolist() == pytest.approx([1 + 9.0, 2 + 0.45 * 20])
     # a restart at s_2 (a new episode in a replayed sequence): nothing leads there, R_1 = v_1
     restart = torch.tensor([0.0, 0.0, 1.0])
-    assert lambda_returns(reward, cont, value, 0.9, 0.5, restart).tolist() == pytest.approx([1 + 0.9 * (5 + 5), 10.0])
+    assert lambda_returns(reward, cont, value, 0.9, 0.5, restart).tolist() == pytest.approx(
+        [1 + 0.9 * (5 + 5), 10.0])
 
 
 def test_symlog_and_two_hot_by_hand():
@@ -39,7 +42,8 @@ def test_symlog_and_two_hot_by_hand():
     dist = TwoHot(logits)  # bins −20, −10, 0, 10, 20 in symlog space
     logp = logits.log_softmax(-1)
     # symlog(target) = 5: halfway between the bins 0 and 10
-    assert dist.log_prob(symexp(torch.tensor(5.0))).item() == pytest.approx((0.5 * logp[2] + 0.5 * logp[3]).item())
+    assert dist.log_prob(symexp(torch.tensor(5.0))).item() == pytest.approx(
+        (0.5 * logp[2] + 0.5 * logp[3]).item())
     # on a bin, all its weight; beyond the last bin, clamped to it
     assert dist.log_prob(symexp(torch.tensor(10.0))).item() == pytest.approx(logp[3].item())
     assert dist.log_prob(symexp(torch.tensor(50.0))).item() == pytest.approx(logp[4].item())
@@ -52,7 +56,8 @@ def test_gaussian_kl_by_hand():
     assert gaussian_kl(one, one, 0 * one, one).item() == pytest.approx(0.5)  # ½ (μ_q − μ_p)²
     expected = 0.5 * (0.25 - 1 - math.log(0.25))  # KL(N(0, 1) ‖ N(0, 2²))
     assert gaussian_kl(0 * one, one, 0 * one, 2 * one).item() == pytest.approx(expected)
-    assert gaussian_kl(torch.ones(3), torch.ones(3), torch.zeros(3), torch.ones(3)).item() == pytest.approx(1.5)
+    assert (gaussian_kl(torch.ones(3), torch.ones(3), torch.zeros(3), torch.ones(3)).item()
+            == pytest.approx(1.5))
 
 
 def _rssm_grads(wm, term, batch):
@@ -70,7 +75,7 @@ def test_kl_balance_and_free_bits():
     batch = {k: v[:, :1] for k, v in _batch(agent).items()}  # one step: h_0 does not see the posterior
     rep, dyn = _rssm_grads(wm, "rep", batch), _rssm_grads(wm, "dyn", batch)
     prior = [n for n in rep if n.startswith("prior_net")]
-    posterior = [n for n in rep if n.startswith(("post_e", "post_h", "post_norm", "post_out"))]
+    posterior = [n for n in rep if n.startswith("posterior_")]
     assert all(rep[n] == 0 for n in prior) and any(rep[n] > 0 for n in posterior)
     assert all(dyn[n] == 0 for n in posterior) and any(dyn[n] > 0 for n in prior)
     terms, _ = wm.terms(batch)
@@ -149,11 +154,12 @@ def _critic_targets(cfg):
     batch = _batch(agent)
     _, _, post = wm.loss(batch)
     post = post.detach()
-    replay = {"feat": post.feat, **{k: batch[k].transpose(0, 1).float() for k in ("reward", "cont", "is_first")}}
+    replay = replayed(post, batch)
     targets, inputs = [], []
     log_prob, forward = TwoHot.log_prob, type(ac.critic).forward
     with mock.patch.object(TwoHot, "log_prob", lambda self, y: targets.append(y) or log_prob(self, y)), \
-            mock.patch.object(type(ac.critic), "forward", lambda self, f: inputs.append((self, f)) or forward(self, f)):
+            mock.patch.object(type(ac.critic), "forward",
+                              lambda self, f: inputs.append((self, f)) or forward(self, f)):
         ac.loss(wm, post.flatten(), replay=replay)
     return agent, targets, inputs, replay
 
@@ -259,7 +265,8 @@ def test_recipes_are_valid_settings():
     assert RECIPES["paper_table2"] == {}
     assert recipe("paper_table2") == ModelConfig()
     code = recipe("paper_code")
-    assert (code.model_lr, code.lam, code.actor_grad, code.critic_target) == (1e-4, 0.95, "backprop", "online")
+    assert ((code.model_lr, code.lam, code.actor_grad, code.critic_target)
+            == (1e-4, 0.95, "backprop", "online"))
     assert recipe("dreamerv3_2024").repval == 0.3
     with pytest.raises(ValueError, match="valid: paper_table2, paper_code, dreamerv3_2024"):
         recipe("dreamerv4")
@@ -271,8 +278,8 @@ def test_recipes_are_valid_settings():
 def test_one_update_of_every_recipe_is_finite(name):
     cfg = small(recipe(name))
     torch.manual_seed(0)
-    agent = Agent("equidreamer", SYMMETRIES["reacher D_2"], cfg, embed_fields=3,
-                  layout=_agent("reacher D_2").layout)
+    agent = Agent("equidreamer", SYMMETRIES["reacher D_2"], cfg, _agent("reacher D_2").layout,
+                  rho_embed=SYMMETRIES["reacher D_2"].group.regular * 3)
     metrics = agent.train_step(_batch(agent))
     assert all(torch.isfinite(torch.as_tensor(v)).all() for v in metrics.values())
     assert ("loss/repval" in metrics) == (cfg.repval > 0)

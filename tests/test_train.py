@@ -1,4 +1,4 @@
-"""``python -m dreamer.train`` end to end (issue 7): smoke runs, resume, bad input, evaluation."""
+"""``python -m dreamer.train`` end to end: smoke runs, resume, bad input, evaluation."""
 import json
 import re
 from pathlib import Path
@@ -9,8 +9,9 @@ import torch
 
 from dreamer import evaluate, provenance, train
 
-TINY = ("steps=160 prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 eval_every=100000 eval_episodes=1 "
-        "checkpoint_every=80 log_every=40 threads=1 progress=false precision=float32 model.units=16 model.deter=8 model.stoch=4 "
+TINY = ("steps=160 prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 eval_every=100000 "
+        "eval_episodes=1 checkpoint_every=80 log_every=40 threads=1 progress=false precision=float32 "
+        "model.units=16 model.deter=8 model.stoch=4 "
         "model.horizon=3 model.reward_bins=11 model.cnn_depth=4 encoder.weights=random").split()
 
 
@@ -33,7 +34,8 @@ def test_smoke_run_end_to_end(tmp_path, agent, precision, capsys):
     sitting = json.loads((run / "sittings.jsonl").read_text().splitlines()[-1])
     assert sitting["precision"] == precision and sitting["keep_freed_memory"] in (True, False)
     ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
-    assert all(v.dtype == torch.float32 for v in ckpt["agent"].values() if v.is_floating_point())  # master weights
+    # master weights
+    assert all(v.dtype == torch.float32 for v in ckpt["agent"].values() if v.is_floating_point())
     # the replay stores what the model trains on: cached embeddings, or frames only for DreamerV3
     chunk = next((run / "replay").glob("*.npz"))
     with np.load(chunk) as f:
@@ -48,8 +50,8 @@ def test_smoke_run_end_to_end(tmp_path, agent, precision, capsys):
 def test_manipulation_task_trains_on_depth_and_gripper_pose(tmp_path, agent, capsys):
     """The height map is stored as uint8 (or its embedding), the gripper pose as a float32 vector;
     the manipulation family's own action repeat (1) applies."""
-    assert _run(tmp_path, "task=block_pulling", f"agent={agent}", "steps=60", "prefill=24", "action_repeat=null",
-                "checkpoint_every=30", "log_every=20") == 0
+    assert _run(tmp_path, "task=block_pulling", f"agent={agent}", "steps=60", "prefill=24",
+                "action_repeat=null", "checkpoint_every=30", "log_every=20") == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["env_steps"] == result["agent_steps"] == 60 and result["updates"] > 0
     with np.load(next((tmp_path / "run" / "replay").glob("*.npz"))) as f:
@@ -57,7 +59,8 @@ def test_manipulation_task_trains_on_depth_and_gripper_pose(tmp_path, agent, cap
         assert set(f.files) == {key, "gripper", "action", "reward", "cont", "is_first"}
         assert f["gripper"].dtype == np.float32 and f["gripper"].shape[1:] == (6,)
         if agent == "dreamerv3":
-            assert f["image"].dtype == np.uint8 and f["image"].shape[1:] == (1, 64, 64) and f["image"].max() > 0
+            assert (f["image"].dtype == np.uint8 and f["image"].shape[1:] == (1, 64, 64)
+                    and f["image"].max() > 0)
 
 
 def test_eval_videos_and_report(tmp_path, capsys):
@@ -68,7 +71,8 @@ def test_eval_videos_and_report(tmp_path, capsys):
     from dreamer import report
 
     # γ = 0.9 keeps the value check's cut (29 steps) inside a 250-step episode
-    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "eval_video=true", "eval_every=40", "model.gamma=0.9") == 0
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "eval_video=true", "eval_every=40",
+                "model.gamma=0.9") == 0
     videos = sorted((tmp_path / "run" / "videos").glob("*.gif"))
     assert [v.name for v in videos] == ["eval_0000040.gif", "eval_0000080.gif"]
     def duration_ms(path):  # GIF merges identical consecutive frames, so count time, not frames
@@ -123,7 +127,8 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert summary["training_s_per_10k_env_steps"]["40-80"] > 0
     assert json.loads((tmp_path / "curve" / "summary.json").read_text())["task"] == "cartpole_swingup"
     assert [s["env_steps"] for s in summary["sittings"]] == [0]
-    assert (tmp_path / "curve" / "curve.png").is_file() == (summary["plot"] == str(tmp_path / "curve" / "curve.png"))
+    assert ((tmp_path / "curve" / "curve.png").is_file()
+            == (summary["plot"] == str(tmp_path / "curve" / "curve.png")))
     assert report.main([f"logdir={tmp_path / 'nothing'}", "out=x"]) == 2
     assert "not a run directory" in capsys.readouterr().err
 
@@ -162,7 +167,8 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
     assert second["counters"]["updates"] > first["counters"]["updates"]
     assert second["replay_total"] > first["replay_total"]
     rows = [json.loads(line) for line in metrics.read_text().splitlines()]
-    assert {"env_steps": 120, "wall_s": 1.0, "train/return": -1.0} not in rows  # the lost step is logged once, anew
+    # the lost step is logged once, anew
+    assert {"env_steps": 120, "wall_s": 1.0, "train/return": -1.0} not in rows
     assert [r["env_steps"] for r in rows] == sorted(r["env_steps"] for r in rows)
     # training time adds up across sittings: the second one's rows start where the first one stopped
     assert first["counters"]["wall_s"] < rows[-1]["wall_s"] <= second["counters"]["wall_s"]
@@ -179,8 +185,8 @@ def test_code_version_names_this_checkout():
     import subprocess
 
     try:
-        head = subprocess.run(["git", "-C", str(Path(provenance.__file__).parent), "rev-parse", "--short=12", "HEAD"],
-                              capture_output=True, text=True, timeout=10)
+        head = subprocess.run(["git", "-C", str(Path(provenance.__file__).parent), "rev-parse", "--short=12",
+                               "HEAD"], capture_output=True, text=True, timeout=10)
     except OSError:  # no git on this machine: nothing to name
         assert provenance.code_version() is None
         return
@@ -237,3 +243,64 @@ def test_value_calibration_against_known_returns():
     assert shifted["mean_abs_error"] == pytest.approx(1.0) and shifted["correlation"] == pytest.approx(1.0)
     rewards_out = evaluate.calibration([G], [r_hat], [reward_trace], gamma)["reward"]
     assert rewards_out["steps"] == L - 1 and rewards_out["mean_abs_error"] == 0.0
+
+
+def test_one_environment_per_run(tmp_path, monkeypatch):
+    """Symmetry, observation layout, in-domain pretraining, training and evaluation all use the one
+    environment the run builds."""
+    import envs
+    from dreamer import session
+
+    built = []
+    original = envs.make
+
+    def counting(*args, **kwargs):
+        built.append(args)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(envs, "make", counting)
+    assert session.envs is envs
+    cache = tmp_path / "cache"
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "eval_every=40", "encoder.weights=in_domain",
+                f"encoder.cache_dir={cache}", "encoder.pretrain_frames=8", "encoder.pretrain_steps=1",
+                "encoder.pretrain_batch=2") == 0
+    assert len(list(cache.glob("*.pt"))) == 1  # the encoder was pretrained in this run
+    assert len(built) == 1, built
+
+
+def test_an_evaluation_due_mid_episode_ends_that_training_episode(tmp_path):
+    """Evaluation shares the run's environment: the training episode cut at step 40 is stored as
+    truncated (continue 1, its last observation kept) and the next one starts fresh."""
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "eval_every=40") == 0
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    with np.load(next((tmp_path / "run" / "replay").glob("*.npz"))) as f:
+        is_first, cont = f["is_first"], f["cont"]
+    # agent steps of 4 env steps: observations 0…10 of the first episode, then the second's from index 11
+    assert list(np.flatnonzero(is_first)) == [0, 11] and cont.min() == 1.0
+    assert ckpt["counters"]["episodes"] == 2  # both cut by an evaluation (at 40 and at the end)
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["env_steps"] for r in rows if "eval/return" in r] == [40, 80]
+    assert not any("train/return" in r for r in rows)  # a cut episode is not a training return
+
+
+def test_checkpoints_of_the_previous_format_load_and_newer_ones_are_refused(tmp_path, capsys):
+    from dreamer import checkpoint
+
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80") == 0
+    path = tmp_path / "run" / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    assert state["format"] == checkpoint.FORMAT
+    del state["format"]  # as written before the field existed: format 1, with its RSSM weight names
+    old_names = {new: old for old, new in checkpoint.RENAMED.items()}
+    state["agent"] = {next((k.replace(n, o) for n, o in old_names.items() if n in k), k): v
+                      for k, v in state["agent"].items()}
+    keys = list(state["agent"])
+    assert any(".rssm.img_in_" in k for k in keys) and any(".rssm.post_" in k for k in keys)
+    torch.save(state, path)
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=120") == 0
+    assert "resuming" in capsys.readouterr().err
+    state = torch.load(path, weights_only=True)
+    torch.save({**state, "format": checkpoint.FORMAT + 1}, path)
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"has format {checkpoint.FORMAT + 1}, newer than this code reads" in err[0]

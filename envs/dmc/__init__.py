@@ -18,6 +18,7 @@ import os
 
 import gymnasium as gym
 
+from cli import UserError
 from groups import C, Group, group_from_name
 
 from .domains import DOMAINS, PAPER_TASKS, SPLIT, TASKS
@@ -35,13 +36,12 @@ def make(task: str, group: Group | str | None = None, **options):
     Options: ``action_repeat`` (2), ``image_size`` (64), ``exact_symmetry`` (False: the benchmark's
     look; True: frames exactly symmetric, see :mod:`envs.dmc.render`), ``render_mode`` (None or "rgb_array").
     """
-    from .. import UserError
-
     if task not in SPLIT:
         raise UserError(f"unknown DMC task {task!r}; valid tasks: {', '.join(TASKS)}")
     unknown = sorted(set(options) - set(OPTIONS))
     if unknown:
-        raise UserError(f"unknown option(s) {', '.join(unknown)} for {task}; valid options: {', '.join(OPTIONS)}")
+        raise UserError(f"unknown option(s) {', '.join(unknown)} for {task}; "
+                        f"valid options: {', '.join(OPTIONS)}")
     for name in ("action_repeat", "image_size"):
         value = options.get(name, 1)
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:

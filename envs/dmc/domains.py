@@ -1,4 +1,4 @@
-"""The DMC tasks and the symmetry each domain declares (paper §5.1; the maps are facts.md's table).
+"""The DMC tasks and the symmetry each domain declares (paper §5.1).
 
 Symmetries belong to a *domain* (its bodies, joints, camera), so every task of the domain shares
 them: cartpole_two_poles is mirror-symmetric like cartpole_swingup. A domain not listed in

@@ -47,7 +47,9 @@ class DMCEnv(gym.Env):
 
         spec = dm_env.action_spec()
         if not (np.all(spec.minimum == -1) and np.all(spec.maximum == 1)):
-            raise NotImplementedError(f"{task}: actions bounded by {spec.minimum}..{spec.maximum}, not [-1, 1]")
+            raise NotImplementedError(
+                f"{task}: actions bounded by {spec.minimum}..{spec.maximum}, not [-1, 1]"
+            )
         self._domain = domain(domain_name, spec.shape[0])
         G = self._domain.group
         symmetry = Symmetry(G, self._domain.action, {"image": G.trivial * 3}, state=self._domain.state)

@@ -1,4 +1,4 @@
-"""The symmetry audit of a DMC task (issue 3): does each declared element g really act on the task?
+"""The symmetry audit of a DMC task: does each declared element g really act on the task?
 
 For sampled scenes s (a seeded reset, then random actions for a random number of env steps) and every
 element g of the declared group it measures

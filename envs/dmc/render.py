@@ -1,10 +1,11 @@
-"""Camera-0 RGB frames for the agent, fast by default, exactly mirror-symmetric on request (facts.md).
+"""Camera-0 RGB frames for the agent, fast by default, exactly mirror-symmetric on request.
 
 Fast (default), each change measured against ``physics.render(64, 64, camera_id=0)`` by
 ``benchmarks/dmc_speed.py``:
 
-- ``mujoco.Renderer`` on its own small offscreen buffer instead of dm_control's renderer: pixel-identical.
-- ``vis.quality.shadowsize = 512`` instead of 2048 (set before the first frame): the 2048² shadow map
+- ``mujoco.Renderer`` on its own small offscreen buffer instead of dm_control's renderer:
+  pixel-identical.
+- ``vis.quality.shadowsize = 256`` instead of 2048 (set before the first frame): the 2048² shadow map
   dominated the cost; it changes < 0.1 % of the pixels.
 - ball_in_cup: its slack string is drawn by MuJoCo as ~28 capsule segments (a catenary), most of
   the frame's cost; one straight capsule from the ball to the cup is drawn instead (~0.5 % of pixels).
@@ -62,7 +63,9 @@ class PixelRenderer:
         if first == scene.ngeom:  # nothing drawn (tendons hidden)
             return
         xpos = self._data.site_xpos
-        mujoco.mjv_connector(scene.geoms[first], mujoco.mjtGeom.mjGEOM_CAPSULE, width, xpos[site_a], xpos[site_b])
+        mujoco.mjv_connector(
+            scene.geoms[first], mujoco.mjtGeom.mjGEOM_CAPSULE, width, xpos[site_a], xpos[site_b]
+        )
         scene.ngeom = first + 1
 
     def close(self) -> None:
@@ -101,7 +104,8 @@ def _remove_asymmetries(model) -> None:
 
 def _texture(model, texture: int) -> np.ndarray:
     start = model.tex_adr[texture]
-    return model.tex_data[start : start + model.tex_width[texture] * model.tex_height[texture] * model.tex_nchannel[texture]]
+    size = model.tex_width[texture] * model.tex_height[texture] * model.tex_nchannel[texture]
+    return model.tex_data[start : start + size]
 
 
 def standard_frames(task: str, states: list[dict[str, np.ndarray]], size: int = 64) -> np.ndarray:

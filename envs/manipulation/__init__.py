@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from cli import UserError
+
 TASKS = ("block_pulling", "block_pulling_pomdp", "drawer_opening")
 OPTIONS = ("image_size", "max_steps", "action_repeat")
 ACTION_REPEAT = 1  # each action is one gripper move (BulletArm)
@@ -27,14 +29,14 @@ def make(task: str, group=None, **options):
     symmetry; ``options``: image_size (64), max_steps (100), action_repeat (1), positive integers."""
     from groups import group_from_name
 
-    from .. import UserError
     from .tasks import SYMMETRY, ManipulationEnv
 
     if task not in TASKS:
         raise UserError(f"unknown manipulation task {task!r}; valid tasks: {', '.join(TASKS)}")
     unknown = sorted(set(options) - set(OPTIONS))
     if unknown:
-        raise UserError(f"unknown option(s) {', '.join(unknown)} for {task}; valid options: {', '.join(OPTIONS)}")
+        raise UserError(f"unknown option(s) {', '.join(unknown)} for {task}; "
+                        f"valid options: {', '.join(OPTIONS)}")
     for name, value in options.items():
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise UserError(f"option {name} must be a positive integer, got {value!r}")
@@ -48,7 +50,8 @@ def make(task: str, group=None, **options):
 
 
 def audit(task: str, samples: int, seed: int, steps: int) -> list[dict[str, object]]:
-    """The symmetry audit behind ``python -m envs.audit task=…``: see :mod:`envs.manipulation.equivariance`."""
+    """The symmetry audit behind ``python -m envs.audit task=…``: see
+    :mod:`envs.manipulation.equivariance`."""
     from .equivariance import audit as run
 
     return run(task, samples, seed, steps)

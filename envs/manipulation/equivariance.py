@@ -20,13 +20,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import UserError
+from cli import UserError
 from . import experts, make
 
 
 def positions(state) -> np.ndarray:
-    """Object positions (x, y, z), object joint positions and gripper joint positions, one vector (m, rad)."""
-    return np.concatenate([state["objects"][:, :3].ravel(), state["object_joints"][:, 0], state["gripper"][:, 0]])
+    """Object positions (x, y, z), object joint positions and gripper joint positions, one vector
+    (m, rad)."""
+    return np.concatenate(
+        [state["objects"][:, :3].ravel(), state["object_joints"][:, 0], state["gripper"][:, 0]]
+    )
 
 
 def rollout(env, seed: int, state, actions):
@@ -49,7 +52,9 @@ def audit(task: str, samples: int, seed: int, steps: int) -> list[dict[str, obje
     source, env = make(task), make(task)
     symmetry = env.symmetry
     rng = np.random.default_rng(seed)
-    keys = ("image_t0", "image_t0_max", "gripper_t0_max", "image_end", "position_t1", "position_end", "rewards")
+    keys = (
+        "image_t0", "image_t0_max", "gripper_t0_max", "image_end", "position_t1", "position_end", "rewards"
+    )
     rows = {g: {k: [] for k in keys} for g in symmetry.group.elements}
     for i in range(samples):
         source.reset(seed=seed + i)

@@ -33,7 +33,9 @@ def make(env, seed: int | None = None):
     """The expert for ``env``'s task (an env made by :func:`envs.manipulation.make`, wrapped or not);
     ``seed`` drives its own random choices (which block to push first)."""
     env = env.unwrapped
-    expert = {"block_pulling": BlockPusher, "block_pulling_pomdp": BlockPusher, "drawer_opening": DrawerPuller}
+    expert = {
+        "block_pulling": BlockPusher, "block_pulling_pomdp": BlockPusher, "drawer_opening": DrawerPuller
+    }
     return expert[env.task_name](env, np.random.default_rng(seed))
 
 
@@ -81,12 +83,20 @@ class BlockPusher(Expert):
         self.known = False  # the POMDP's fixed block has been found
 
     def positions(self):
-        a, b = (np.array(self.scene.sim.getBasePositionAndOrientation(self.env.task.blocks[i])[0][:2]) for i in self.order)
+        a, b = (
+            np.array(self.scene.sim.getBasePositionAndOrientation(self.env.task.blocks[i])[0][:2])
+            for i in self.order
+        )
         return a, b
 
     def __call__(self) -> np.ndarray:
         a, b = self.positions()
-        if self.pushing and not self.known and self.push_steps >= 2 and np.linalg.norm(a - self.push_start) < 0.001:
+        if (
+            self.pushing
+            and not self.known
+            and self.push_steps >= 2
+            and np.linalg.norm(a - self.push_start) < 0.001
+        ):
             self.order.reverse()
             self.known, self.pushing = True, False
             a, b = b, a
@@ -101,7 +111,9 @@ class BlockPusher(Expert):
             self.pushing = False  # A slipped off the line (or turned): start over
         if self.pushing:
             self.push_steps += 1
-            return self.toward(here + PUSH_SPEED * u - lateral * normal, PUSH_HEIGHT, yaw, PUSH_OPENING, PUSH_SPEED)
+            return self.toward(
+                here + PUSH_SPEED * u - lateral * normal, PUSH_HEIGHT, yaw, PUSH_OPENING, PUSH_SPEED
+            )
         if np.linalg.norm(here - behind) > 0.006:
             # Lift before any long move so the fingers never sweep a block aside.
             if z < SAFE_HEIGHT - 0.005:

@@ -1,4 +1,4 @@
-"""The manipulation toolkit: a table, a position-controlled gripper, boxes, a top-down depth camera (issue 4).
+"""The manipulation toolkit: a table, a position-controlled gripper, boxes, a top-down depth camera.
 
 Everything is centred on the workspace centre, the world origin on the table top (z = 0), so the
 C_4 symmetry of the tasks is a rotation about the world z axis, the camera's optical axis (paper §5.2).
@@ -10,7 +10,7 @@ C_4 symmetry of the tasks is a rotation about the world z axis, the camera's opt
   Rendering: pybullet's TinyRenderer in DIRECT mode, boxes only (cost: benchmarks/manipulation.py).
 - Gripper (``assets/gripper.urdf``): two box fingers on a Cartesian gantry whose joints x, y, z, yaw
   have no geometry, so it renders as cheaply as a free-floating gripper, and its position motors
-  reach their targets within each step (a free base held by a constraint sags ~1 cm, facts.md).
+  reach their targets within each step (a free base held by a constraint sags ~1 cm).
 - State (:meth:`Scene.state`): poses and velocities of the objects and the gripper's joint positions
   and velocities; :func:`rotate_state` is the group's action on it.
 """
@@ -44,7 +44,8 @@ MAX_SPEEDS = (0.5, 0.5, 0.5, 6.0, 1.0, 1.0)
 
 
 def orthographic(half: float, near: float, far: float, shift: float = 0.0) -> list[float]:
-    """OpenGL's orthographic projection of [−half, half]² moved by (shift, shift), column-major for pybullet."""
+    """OpenGL's orthographic projection of [−half, half]² moved by (shift, shift), column-major for
+    pybullet."""
     m = np.array([
         [1 / half, 0, 0, -shift / half],
         [0, 1 / half, 0, -shift / half],
@@ -104,7 +105,9 @@ class Scene:
         self._near, self._far = b / (a + 1), b / (a - 1)
 
     # -- objects -------------------------------------------------------------------------------------
-    def add_box(self, half_extents, position, yaw: float = 0.0, mass: float = 0.1, friction: float = 0.5) -> int:
+    def add_box(
+        self, half_extents, position, yaw: float = 0.0, mass: float = 0.1, friction: float = 0.5
+    ) -> int:
         """A box resting on the table at ``position`` (x, y); mass 0 makes it static, fixed to the table."""
         key = tuple(half_extents)
         if key not in self._shapes:
@@ -113,7 +116,9 @@ class Scene:
                 self.sim.createVisualShape(pybullet.GEOM_BOX, halfExtents=half_extents),
             )
         collision, visual = self._shapes[key]
-        body = self.sim.createMultiBody(mass, collision, visual, [*position, half_extents[2]], z_rotation(yaw))
+        body = self.sim.createMultiBody(
+            mass, collision, visual, [*position, half_extents[2]], z_rotation(yaw)
+        )
         self.sim.changeDynamics(body, -1, lateralFriction=friction)
         self.objects.append(body)
         return body
@@ -157,7 +162,12 @@ class Scene:
         """Position targets for the six gripper joints, reached at bounded speed and force."""
         for joint, target, force, speed in zip(self.joints, targets, FORCES, MAX_SPEEDS):
             self.sim.setJointMotorControl2(
-                self.gripper, joint, pybullet.POSITION_CONTROL, targetPosition=target, force=force, maxVelocity=speed,
+                self.gripper,
+                joint,
+                pybullet.POSITION_CONTROL,
+                targetPosition=target,
+                force=force,
+                maxVelocity=speed,
                 positionGain=1.0,
             )
 

@@ -79,9 +79,13 @@ class DrawerOpening:
     """A drawer (``assets/drawer.urdf``) at a random pose; success when pulled out by 5 cm."""
 
     def spawn(self, scene: Scene, rng: np.random.Generator) -> None:
-        self.drawer = scene.add_urdf("drawer.urdf", rng.uniform(-0.04, 0.04, size=2), rng.uniform(0, 2 * math.pi))
+        self.drawer = scene.add_urdf(
+            "drawer.urdf", rng.uniform(-0.04, 0.04, size=2), rng.uniform(0, 2 * math.pi)
+        )
         # Sliding friction of the drawer: a velocity motor holding zero speed with a bounded force.
-        scene.sim.setJointMotorControl2(self.drawer, 0, pybullet.VELOCITY_CONTROL, targetVelocity=0, force=1.0)
+        scene.sim.setJointMotorControl2(
+            self.drawer, 0, pybullet.VELOCITY_CONTROL, targetVelocity=0, force=1.0
+        )
 
     def opening(self, scene: Scene) -> float:
         return scene.sim.getJointState(self.drawer, 0)[0]
@@ -90,7 +94,9 @@ class DrawerOpening:
         return self.opening(scene) >= DRAWER_OPEN
 
 
-TASK_CLASSES = {"block_pulling": BlockPulling, "block_pulling_pomdp": BlockPullingPOMDP, "drawer_opening": DrawerOpening}
+TASK_CLASSES = {
+    "block_pulling": BlockPulling, "block_pulling_pomdp": BlockPullingPOMDP, "drawer_opening": DrawerOpening
+}
 
 
 class ManipulationEnv(gym.Env):
