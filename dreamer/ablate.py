@@ -19,19 +19,16 @@ from __future__ import annotations
 import csv
 import datetime
 import json
-import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import cli
 from cli import UserError
 
 from .config import AblateConfig
+from .launch import listed, run_all, train_args
 from .provenance import code_version, machine
 from .report import read_metrics, read_sittings
-from . import train
 
 # The arms of the learning A/B, as changes to the defaults.
 ARMS: dict[str, list[str]] = {
@@ -50,59 +47,21 @@ ARMS: dict[str, list[str]] = {
 LAST = 10_000  # env steps over which the training-episode return is averaged
 
 
-def parse(argv: list[str]) -> tuple[dict, list[str]]:
-    """The ablation's own settings (:class:`AblateConfig`) and the ``dreamer.train`` overrides."""
+def parse(argv: list[str]) -> tuple[AblateConfig, dict, list[str]]:
+    """The ablation's own settings (:class:`AblateConfig`, also as a dict of the arms, seeds and
+    folder), and the ``dreamer.train`` overrides every run gets."""
     cfg, forwarded = cli.parse(argv, AblateConfig, required={"out": "<folder>"}, passthrough=True)
-    for arg in forwarded:
-        if arg.partition("=")[0] in ("seed", "logdir"):
-            raise UserError(f"{arg.partition('=')[0]} is set per run by the ablation; give seeds=… and out=…")
-    arms = cfg.arms.split(",")
-    for arm in arms:
-        cli.one_of("arm", arm, ARMS, "valid arms")
-    try:
-        seeds = [int(s) for s in cfg.seeds.split(",")]
-    except ValueError:
-        raise UserError(f"seeds are integers separated by commas, got {cfg.seeds!r}") from None
-    cli.at_least(cfg, 1, ("parallel",))
-    options = {"arms": arms, "seeds": seeds, "out": Path(cfg.out), "parallel": cfg.parallel, "run": cfg.run}
-    return options, forwarded
+    options = {"arms": listed("arms", cfg.arms, ARMS, "valid arms"), "seeds": listed("seeds", cfg.seeds),
+               "out": Path(cfg.out)}
+    return cfg, options, forwarded
 
 
-def commands(options: dict, forwarded: list[str]) -> dict[tuple[str, int], list[str]]:
-    """The ``dreamer.train`` arguments of every run, each checked by the trainer's own parser."""
-    threads = [] if any(a.startswith("threads=") for a in forwarded) else \
-        [f"threads={max(1, (os.cpu_count() or 1) // options['parallel'])}"]
-    runs = {}
-    for arm in options["arms"]:
-        for seed in options["seeds"]:
-            args = [*ARMS[arm], *forwarded, *threads, f"seed={seed}", "progress=false",
-                    f"logdir={options['out'] / 'runs' / f'{arm}-s{seed}'}"]
-            train.parse(args)  # a bad key fails here, before any run starts
-            runs[arm, seed] = args
-    return runs
-
-
-def launch(runs: dict, parallel: int) -> dict[tuple[str, int], int]:
-    """Run every command, ``parallel`` at a time; each run's output goes to ``<logdir>/train.log``."""
-    pending, active, codes = list(runs.items()), {}, {}
-    while pending or active:
-        while pending and len(active) < parallel:
-            key, args = pending.pop(0)
-            logdir = Path(args[-1].removeprefix("logdir="))
-            logdir.mkdir(parents=True, exist_ok=True)
-            log = open(logdir / "train.log", "a")
-            print(f"start {key[0]} seed {key[1]}: python -m dreamer.train {' '.join(args)}", file=sys.stderr)
-            proc = subprocess.Popen([sys.executable, "-m", "dreamer.train", *args], stdout=log, stderr=log)
-            active[key] = (proc, log)
-        finished = [k for k, (proc, _) in active.items() if proc.poll() is not None]
-        if not finished:
-            time.sleep(5)
-        for key in finished:
-            proc, log = active.pop(key)
-            log.close()
-            codes[key] = proc.returncode
-            print(f"done {key[0]} seed {key[1]}: exit {proc.returncode}", file=sys.stderr)
-    return codes
+def commands(cfg: AblateConfig, options: dict, forwarded: list[str]) -> dict[tuple[str, int], list[str]]:
+    """The ``dreamer.train`` arguments of every (arm, seed)."""
+    folder = options["out"] / "runs"
+    return {(arm, seed): train_args(ARMS[arm], forwarded, cfg, seed, folder / f"{arm}-s{seed}",
+                                    by="the ablation")
+            for arm in options["arms"] for seed in options["seeds"]}
 
 
 def outcome(logdir: Path) -> dict | None:
@@ -225,9 +184,9 @@ def _plot(options: dict, results: dict, path: Path) -> None:
 
 def main(argv: list[str]) -> int:
     try:
-        options, forwarded = parse(argv)
-        runs = commands(options, forwarded)
-        codes = launch(runs, options["parallel"]) if options["run"] else {}
+        cfg, options, forwarded = parse(argv)
+        codes = run_all(commands(cfg, options, forwarded), cfg, options["out"],
+                        log=lambda m: print(m, file=sys.stderr))
         table = tabulate(options)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)

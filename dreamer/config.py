@@ -250,19 +250,54 @@ class EvaluateConfig:
 
 @dataclass
 class ReportConfig:
-    """``python -m dreamer.report``: a run's curves and summary."""
-    logdir: str = ""
+    """``python -m dreamer.report``: a run's curves and summary, or a sweep's statistics."""
+    logdir: str = ""             # a run directory
+    sweep: str = ""              # or a dreamer.sweep folder
     out: str = ""
 
 
+LAUNCHERS = ("local", "ray", "slurm", "submitit_local")
+
+
 @dataclass
-class AblateConfig:
+class LaunchConfig:
+    """Where the runs of a sweep or an A/B go (:mod:`dreamer.launch`)."""
+    launcher: str = "local"      # local | ray | slurm | submitit_local
+    parallel: int = 1            # runs at once (local, slurm and submitit_local)
+    cpus: int = 0                # CPUs (and torch threads) per run; 0: this machine's CPUs / parallel
+    gpus: float = 0.0            # GPUs per run (ray, slurm)
+    address: str = ""            # ray: the cluster to join ("": start one on this machine)
+    partition: str = ""          # slurm partition ("": the cluster's default)
+    time_min: int = 24 * 60      # slurm and submitit_local: time limit per run, minutes
+    run: bool = True             # false: only tabulate what the runs have
+
+    def __post_init__(self):
+        cli.one_of("launcher", self.launcher, LAUNCHERS)
+        cli.at_least(self, 1, ("parallel", "time_min"))
+        cli.at_least(self, 0, ("cpus",))
+
+    def cpus_per_run(self) -> int:
+        import os
+
+        return self.cpus or max(1, (os.cpu_count() or 1) // self.parallel)
+
+
+@dataclass
+class AblateConfig(LaunchConfig):
     """``python -m dreamer.ablate``: the learning A/B (every other key goes to each training run)."""
     arms: str = "defaults"       # comma-separated names of dreamer.ablate.ARMS
     seeds: str = "0,1"           # comma-separated
     out: str = ""                # the A/B folder: runs/<arm>-s<seed>, ablation.md/.csv/.png
-    parallel: int = 1            # runs at once (the CPU threads are split between them)
-    run: bool = True             # false: only tabulate what the runs have
+
+
+@dataclass
+class SweepConfig(LaunchConfig):
+    """``python -m dreamer.sweep``: every (task, agent, seed) as one training run (every other key goes
+    to each run)."""
+    tasks: str = "cartpole_swingup"  # comma-separated
+    agents: str = "equidreamer"      # comma-separated keys of AGENTS
+    seeds: str = "0"                 # comma-separated
+    out: str = ""                    # the sweep folder: runs/<task>-<agent>-s<seed>, sweep.json
 
 
 @dataclass

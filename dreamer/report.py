@@ -1,4 +1,5 @@
-"""``python -m dreamer.report logdir=runs/… out=results/…``: a run's learning curve as files to commit.
+"""``python -m dreamer.report logdir=runs/… out=results/…``: a run's learning curve as files to commit;
+``python -m dreamer.report sweep=sweeps/… out=results/…``: a sweep's statistics (:mod:`dreamer.sweep_report`).
 
 Reads ``<logdir>/metrics.jsonl`` and writes, under ``out``:
 - ``eval.csv``: env_steps, wall_s (training time so far), eval_return (mean of the episodes), eval_return_std;
@@ -26,7 +27,6 @@ from cli import UserError
 from .config import ReportConfig
 from .provenance import machine
 from .storage import read_jsonl
-
 
 
 def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
@@ -138,8 +138,15 @@ def plot(summary: dict, rows: list[dict], path: Path) -> str:
 
 def main(argv: list[str]) -> int:
     try:
-        cfg = cli.parse(argv, ReportConfig, required={"logdir": "<run directory>", "out": "<folder>"})
-        summary = write(cfg.logdir, cfg.out)
+        cfg = cli.parse(argv, ReportConfig, required={"out": "<folder>"})
+        if bool(cfg.logdir) == bool(cfg.sweep):
+            raise UserError("give logdir=<run directory> or sweep=<sweep folder>")
+        if cfg.sweep:
+            from . import sweep_report
+
+            summary = sweep_report.write(cfg.sweep, cfg.out)
+        else:
+            summary = write(cfg.logdir, cfg.out)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

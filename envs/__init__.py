@@ -6,7 +6,8 @@
 D_1
 
 Each task family (:mod:`envs.dmc`, :mod:`envs.manipulation`) exposes ``TASKS`` (names, importable
-without the simulator), ``ACTION_REPEAT``, ``make(task, symmetry_group, **options)`` and
+without the simulator), ``ACTION_REPEAT``, ``MAX_RETURN`` (scores are returns divided by it),
+``make(task, symmetry_group, **options)`` and
 ``audit(task, samples, seed, steps)``; importing a family registers its gymnasium ids
 ``EquiDreamer/<task>-v0`` and imports no simulator.
 """

@@ -19,10 +19,11 @@ def test_two_arms_train_resume_and_tabulate(tmp_path, capsys):
     assert config["threads"] == 1 and config["encoder_source"].startswith("random")
     table = (out / "ablation.md").read_text()
     assert "| **paper_code** | mean of 1 |" in table and (out / "ablation.csv").is_file()
-    # the same command again: every run is finished, nothing is retrained
+    # the same command again: every run is finished, none is started again
     assert ablate.main(args) == 0
+    assert "2 of 2 runs already finished" in capsys.readouterr().err
     logs = (out / "runs" / "defaults-s0" / "sittings.jsonl").read_text().splitlines()
-    assert len(logs) == 2 and json.loads(logs[-1])["env_steps"] == 160
+    assert len(logs) == 1 and json.loads(logs[-1])["env_steps"] == 0
 
 
 def test_bad_arms_or_keys_exit_2_before_any_run(tmp_path, capsys):

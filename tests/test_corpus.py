@@ -3,7 +3,7 @@ names the valid choices — no traceback, no half-written run folder, existing r
 import pytest
 import torch
 
-from dreamer import ablate, evaluate, pretrain_encoder, report, train
+from dreamer import ablate, evaluate, pretrain_encoder, report, sweep, train
 from envs import audit
 
 from test_train import TINY
@@ -81,6 +81,10 @@ CASES = [
      "unknown key 'episode'; valid keys: logdir", None),
     ("report not a run", report, ["logdir={root}", "out={root}/out"], "is not a run directory", None),
     ("report missing out", report, ["logdir={run}"], "give out=", None),
+    ("report neither run nor sweep", report, ["out={root}/out"], "give logdir=<run directory> or sweep=",
+     None),
+    ("report not a sweep", report, ["sweep={root}", "out={root}/out"], "is not a sweep folder", None),
+    ("sweep unknown agent", sweep, ["out={root}/sw", "agents=dreamer"], "valid: equidreamer", None),
     ("report corrupt config.json", report, ["logdir={run}", "out={root}/out"],
      "is not valid JSON", _corrupt_config),
     ("pretrain unknown key", pretrain_encoder, ["task=cartpole_swingup", "epochs=3"],

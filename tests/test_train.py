@@ -204,7 +204,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
         (["model.units=8", "stepz=3"], "unknown key 'stepz'; valid keys: task, agent"),
         (["model.unitz=3"], "unknown key 'unitz'; valid keys of model: units"),
         (["agent=dreamer"], "valid: equidreamer, dreamer_plus, dreamerv3"),
-        (["steps=many"], "could not be converted"),
+        (["steps=many"], "steps must be int, got 'many'"),
         (["encoder.weights=nope"], "valid: auto, imagenet, in_domain, random"),
         (["cartpole"], "key=value"),
         (["precision=fp8"], "precision must be one of auto, float32, bfloat16"),

@@ -22,6 +22,7 @@ from cli import UserError
 TASKS = ("block_pulling", "block_pulling_pomdp", "drawer_opening")
 OPTIONS = ("image_size", "max_steps", "action_repeat")
 ACTION_REPEAT = 1  # each action is one gripper move (BulletArm)
+MAX_RETURN = 1.0  # reward 1 on success, which ends the episode: the return is the success
 
 
 def make(task: str, group=None, **options):

@@ -1,0 +1,284 @@
+"""The statistics of a sweep (``python -m dreamer.report sweep=<folder> out=<folder>``), as in the paper's
+figures 4 and 8 but with the statistics of Agarwal et al. (2021, rliable).
+
+Writes under ``out``:
+- ``curves.png`` / ``curves.csv``: per task, each agent's evaluation return against env steps — per
+  seed the rolling mean over a window of 10 evaluations (fig. 4), then the mean over seeds and a 95 %
+  percentile-bootstrap interval over seeds (none with one seed);
+- ``table.md`` / ``table.csv``: per task at 50k and 100k env steps (and wherever the runs end), each
+  agent's evaluation return (the evaluation at that step) and training-episode return (episodes in
+  the 10k env steps before it, as DreamerV3 reports), mean ± std over seeds and their number, with
+  the references beside them (``results/reference_scores.csv``: both DreamerV3 releases, training
+  episodes; DrQ-v2, evaluation);
+- ``aggregates.md`` / ``aggregates.csv``: rliable's IQM, mean and optimality gap of the normalised
+  evaluation scores (return / the family's ``MAX_RETURN``) at the last budget every run reached, with
+  95 % stratified-bootstrap intervals, and the probability that EquiDreamer improves on each other
+  agent; rliable needs as many runs per task for each agent, so it takes the first that many seeds
+  of each task (the table says how many);
+- ``summary.json``: per run its commit(s), dates and machines (from its sittings), precision, train
+  ratio, wall clock, encoder source and every setting that differs from the defaults.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+import envs
+from cli import UserError
+
+from .config import TrainConfig
+from .report import read_metrics, read_sittings
+
+BUDGETS = (50_000, 100_000)
+WINDOW = 10           # evaluations in the rolling mean of a curve (fig. 4)
+TRAIN_WINDOW = 10_000  # env steps of training episodes before a budget
+REFERENCES = Path(__file__).resolve().parents[1] / "results" / "reference_scores.csv"
+HERO = "equidreamer"
+
+
+def load(sweep: Path) -> list[dict]:
+    """Every run of the sweep that has metrics: its task, agent, seed, config, rows and sittings."""
+    path = sweep / "sweep.json"
+    if not path.is_file():
+        raise UserError(f"{sweep} is not a sweep folder (no sweep.json); run python -m dreamer.sweep first")
+    runs = []
+    for name in json.loads(path.read_text())["runs"]:
+        logdir = sweep / "runs" / name
+        if not (logdir / "metrics.jsonl").is_file():
+            continue
+        config, rows = read_metrics(logdir)
+        runs.append({"name": name, "task": config["task"], "agent": config["agent"], "seed": config["seed"],
+                     "config": config, "rows": rows, "sittings": read_sittings(logdir)})
+    if not runs:
+        raise UserError(f"no run of {sweep} has metrics yet")
+    return runs
+
+
+def evaluations(run: dict) -> tuple[np.ndarray, np.ndarray]:
+    rows = [r for r in run["rows"] if "eval/return" in r]
+    return np.array([r["env_steps"] for r in rows]), np.array([r["eval/return"] for r in rows])
+
+
+def rolling(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
+    """The mean of the last ``window`` values at each point (fewer at the start)."""
+    sums = np.cumsum(np.insert(values.astype(float), 0, 0.0))
+    idx = np.arange(1, len(values) + 1)
+    return (sums[idx] - sums[np.maximum(idx - window, 0)]) / np.minimum(idx, window)
+
+
+def bootstrap_ci(samples: np.ndarray, rng: np.random.Generator, reps: int = 2000) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean of ``samples`` (NaN, NaN for fewer than 2)."""
+    if len(samples) < 2:
+        return float("nan"), float("nan")
+    means = rng.choice(samples, (reps, len(samples))).mean(1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def curves(runs: list[dict]) -> list[dict]:
+    """Rows (task, agent, env_steps, mean, low, high, seeds) of the smoothed evaluation curves, over
+    the evaluation steps every seed of that task and agent reached."""
+    rng, out = np.random.default_rng(0), []
+    for (task, agent), group in _groups(runs).items():
+        per_seed = []
+        for run in group:
+            steps, values = evaluations(run)
+            per_seed.append(dict(zip(steps.tolist(), rolling(values))))
+        common = sorted(set.intersection(*(set(c) for c in per_seed)))
+        for step in common:
+            values = np.array([c[step] for c in per_seed])
+            low, high = bootstrap_ci(values, rng)
+            out.append({"task": task, "agent": agent, "env_steps": int(step), "mean": float(values.mean()),
+                        "low": low, "high": high, "seeds": len(values)})
+    return out
+
+
+def _groups(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for run in sorted(runs, key=lambda r: (r["task"], r["agent"], r["seed"])):
+        groups.setdefault((run["task"], run["agent"]), []).append(run)
+    return groups
+
+
+def at_budget(run: dict, budget: int) -> tuple[float | None, float | None]:
+    """(evaluation return at ``budget``, mean training-episode return over the 10k env steps before it);
+    None where the run has not reached the budget."""
+    steps, values = evaluations(run)
+    reached = max((r["env_steps"] for r in run["rows"]), default=0)
+    if reached < budget:
+        return None, None
+    at = values[steps <= budget]
+    train = [r["train/return"] for r in run["rows"]
+             if "train/return" in r and budget - TRAIN_WINDOW < r["env_steps"] <= budget]
+    return (float(at[-1]) if len(at) else None), (float(np.mean(train)) if train else None)
+
+
+def references() -> dict[tuple[str, int], list[dict]]:
+    with open(REFERENCES) as f:
+        rows = list(csv.DictReader(f))
+    out: dict[tuple[str, int], list[dict]] = {}
+    for row in rows:
+        out.setdefault((row["task"], int(row["env_steps"])), []).append(row)
+    return out
+
+
+def table(runs: list[dict]) -> tuple[list[str], list[list]]:
+    """Markdown lines and CSV rows of the per-task table (see the module docstring)."""
+    reached = min(max((r["env_steps"] for r in run["rows"]), default=0) for run in runs)
+    budgets = sorted({*(b for b in BUDGETS if b <= reached), reached})
+    refs, lines, rows = references(), [], []
+    lines += ["| task | env steps | agent | seeds | eval return | train return (last 10k) |",
+              "|---|---|---|---|---|---|"]
+    for (task, agent), group in _groups(runs).items():
+        for budget in budgets:
+            evals, trains = zip(*(at_budget(r, budget) for r in group))
+            cells = [_mean_std([v for v in vs if v is not None]) for vs in (evals, trains)]
+            n = sum(v is not None for v in evals)
+            lines.append(f"| {task} | {budget // 1000}k | **{agent}** | {n} | {cells[0]} | {cells[1]} |")
+            rows.append([task, budget, agent, n, cells[0], cells[1]])
+    for (task, budget), found in sorted(refs.items()):
+        if task in {r["task"] for r in runs} and budget in budgets:
+            for ref in found:
+                kind = "train" if ref["returns"] == "training episodes" else "eval"
+                cell = f"{float(ref['mean']):.0f} ± {float(ref['std']):.0f}"
+                lines.append(f"| {task} | {budget // 1000}k | {ref['method']} (reference) | {ref['seeds']} | "
+                             f"{cell if kind == 'eval' else '–'} | {cell if kind == 'train' else '–'} |")
+                rows.append([task, budget, f"{ref['method']} (reference)", ref["seeds"],
+                             cell if kind == "eval" else "", cell if kind == "train" else ""])
+    return lines, rows
+
+
+def _mean_std(values: list[float]) -> str:
+    if not values:
+        return "–"
+    return f"{np.mean(values):.0f}" + (f" ± {np.std(values, ddof=1):.0f}" if len(values) > 1 else "")
+
+
+def aggregates(runs: list[dict], reps: int = 2000) -> tuple[list[str], list[list]]:
+    """rliable's aggregate scores with stratified-bootstrap intervals, and probabilities of improvement."""
+    from rliable import library, metrics
+
+    budget = min(max((r["env_steps"] for r in run["rows"]), default=0) for run in runs)
+    groups, tasks = _groups(runs), sorted({r["task"] for r in runs})
+    agents = sorted({r["agent"] for r in runs})
+    seeds = min(len(groups.get((t, a), [])) for t in tasks for a in agents)
+    if seeds == 0:
+        return [f"No aggregate: some agent has no run on some task ({', '.join(tasks)})."], []
+    scores = {a: np.array([[_score(groups[t, a][i], budget) for t in tasks] for i in range(seeds)])
+              for a in agents}
+    functions = {"IQM": metrics.aggregate_iqm, "mean": metrics.aggregate_mean,
+                 "optimality gap": metrics.aggregate_optimality_gap}
+    point, interval = library.get_interval_estimates(
+        scores, lambda x: np.array([f(x) for f in functions.values()]), reps=reps)
+    lines = [f"Normalised evaluation scores at {budget // 1000}k env steps on {len(tasks)} tasks "
+             f"({', '.join(tasks)}), {seeds} run(s) per task and agent; 95 % stratified-bootstrap intervals "
+             f"({reps} resamples).", "", "| agent | " + " | ".join(functions) + " |",
+             "|---|" + "---|" * len(functions)]
+    rows = []
+    for agent in agents:
+        cells = [f"{p:.3f} [{lo:.3f}, {hi:.3f}]" for p, lo, hi in zip(point[agent], *interval[agent])]
+        lines.append(f"| {agent} | " + " | ".join(cells) + " |")
+        rows += [[agent, name, p, lo, hi]
+                 for name, p, lo, hi in zip(functions, point[agent], *interval[agent])]
+    others = [a for a in agents if a != HERO]
+    if HERO in agents and others:
+        pairs = {f"{HERO} > {a}": (scores[HERO], scores[a]) for a in others}
+        p_point, p_interval = library.get_interval_estimates(pairs, metrics.probability_of_improvement,
+                                                             reps=reps)
+        lines += ["", "| probability of improvement | estimate [95 % interval] |", "|---|---|"]
+        for pair in pairs:
+            lo, hi = np.ravel(p_interval[pair])
+            lines.append(f"| P({pair}) | {float(np.ravel(p_point[pair])[0]):.3f} [{lo:.3f}, {hi:.3f}] |")
+            rows.append([pair, "probability of improvement", float(np.ravel(p_point[pair])[0]), lo, hi])
+    return lines, rows
+
+
+def _score(run: dict, budget: int) -> float:
+    evaluation, _ = at_budget(run, budget)
+    return float("nan") if evaluation is None else evaluation / envs.family(run["task"]).MAX_RETURN
+
+
+def provenance(run: dict) -> dict:
+    """What a result needs to be trusted and rerun: code, dates, machines, precision, ratio, wall clock,
+    encoder, and the settings that differ from the defaults."""
+    config, sittings = run["config"], run["sittings"]
+    defaults = _flat(dataclasses.asdict(TrainConfig(task=config["task"], agent=config["agent"]).resolved()))
+    settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
+    changed = {k: v for k, v in settings.items()
+               if k not in ("seed", "logdir", "progress", "threads") and defaults.get(k) != v}
+    wall = [r["wall_s"] for r in run["rows"] if "wall_s" in r]
+    return {"task": config["task"], "agent": config["agent"], "seed": config["seed"],
+            "code": sorted({s.get("code", "?") for s in sittings}),
+            "started": sittings[0]["started"] if sittings else None,
+            "last_sitting": sittings[-1]["started"] if sittings else None,
+            "machines": sorted({s["machine"] for s in sittings}),
+            "precision": sorted({s.get("precision", config["precision"]) for s in sittings}),
+            "train_ratio": config["train_ratio"], "wall_clock_s": round(max(wall), 1) if wall else None,
+            "env_steps_reached": max((r["env_steps"] for r in run["rows"]), default=0),
+            "encoder_source": config.get("encoder_source", "trained end to end"), "changed_settings": changed}
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def write(sweep: str | Path, out: str | Path) -> dict:
+    """All the files of the module docstring; returns the summary."""
+    sweep, out = Path(sweep), Path(out)
+    runs = load(sweep)
+    out.mkdir(parents=True, exist_ok=True)
+    curve_rows = curves(runs)
+    _csv(out / "curves.csv", ["task", "agent", "env_steps", "mean", "low", "high", "seeds"],
+         [[r[k] for k in ("task", "agent", "env_steps", "mean", "low", "high", "seeds")] for r in curve_rows])
+    lines, rows = table(runs)
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    _csv(out / "table.csv",
+         ["task", "env_steps", "agent", "seeds", "eval_return", "train_return_last_10k"], rows)
+    lines, rows = aggregates(runs)
+    (out / "aggregates.md").write_text("\n".join(lines) + "\n")
+    _csv(out / "aggregates.csv", ["agent", "metric", "estimate", "low", "high"], rows)
+    summary = {"sweep": str(sweep), "runs": [provenance(r) for r in runs]}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    summary["plot"] = plot(curve_rows, out / "curves.png")
+    return summary
+
+
+def _csv(path: Path, header: list[str], rows: list[list]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def plot(rows: list[dict], path: Path) -> str:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return "not drawn: matplotlib is missing (pip install -e '.[plot]')"
+    tasks = sorted({r["task"] for r in rows})
+    columns = max(len(tasks), 1)
+    fig, axes = plt.subplots(1, columns, figsize=(4 * columns, 3.4), dpi=110, squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for i, agent in enumerate(sorted({r["agent"] for r in rows if r["task"] == task})):
+            mine = [r for r in rows if r["task"] == task and r["agent"] == agent]
+            x = [r["env_steps"] for r in mine]
+            ax.plot(x, [r["mean"] for r in mine], color=f"C{i}", label=f"{agent} ({mine[0]['seeds']} seeds)")
+            ax.fill_between(x, [r["low"] for r in mine], [r["high"] for r in mine], color=f"C{i}", alpha=0.2)
+        ax.set_title(task)
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel(f"evaluation return (rolling {WINDOW})")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return str(path)

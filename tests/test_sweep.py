@@ -1,0 +1,57 @@
+"""``python -m dreamer.sweep``: tasks × agents × seeds as ordinary training runs, through a local Ray
+cluster and through submitit's local executor (the SLURM path without a cluster); resubmitting skips
+finished runs and resumes interrupted ones."""
+import json
+
+import pytest
+import torch
+
+from dreamer import sweep
+
+from test_train import TINY
+
+SMALL_RUNS = [*(a for a in TINY if not a.startswith(("threads=", "steps="))), "eval_every=40"]
+
+
+def _steps(run):
+    return torch.load(run / "checkpoint.pt", weights_only=True)["counters"]["env_steps"]
+
+
+@pytest.mark.parametrize("launcher", ["ray", "submitit_local"])
+def test_two_runs_through_a_launcher_then_nothing_to_do(tmp_path, capsys, launcher):
+    out = tmp_path / "sweep"
+    args = ["tasks=cartpole_swingup", "agents=equidreamer,dreamer_plus", "seeds=0", f"out={out}",
+            f"launcher={launcher}", "cpus=1", "parallel=2", "time_min=10", *SMALL_RUNS, "steps=80"]
+    assert sweep.main(args) == 0, (out / "runs").glob("*/train.log")
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result == {"runs": 2, "launched": 2, "failed": []}
+    runs = sorted((out / "runs").iterdir())
+    assert [r.name for r in runs] == ["cartpole_swingup-dreamer_plus-s0", "cartpole_swingup-equidreamer-s0"]
+    assert all(_steps(r) == 80 for r in runs)
+    config = json.loads((runs[1] / "config.json").read_text())
+    assert config["agent"] == "equidreamer" and config["threads"] == 1 and config["seed"] == 0
+    recorded = json.loads((out / "sweep.json").read_text())
+    assert recorded["settings"]["launcher"] == launcher and len(recorded["runs"]) == 2
+    if launcher == "submitit_local":
+        assert any((out / "submitit").iterdir())  # submitit's job files
+    assert sweep.main(args) == 0  # resubmitted: both finished, nothing launched
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["launched"] == 0
+
+
+def test_an_interrupted_run_resumes_and_bad_sweeps_exit_2(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    base = ["tasks=cartpole_swingup", "agents=equidreamer", "seeds=3", f"out={out}", *SMALL_RUNS]
+    assert sweep.main([*base, "steps=40"]) == 0
+    assert sweep.main([*base, "steps=80"]) == 0  # the same sweep with a longer budget continues it
+    run = out / "runs" / "cartpole_swingup-equidreamer-s3"
+    sittings = [json.loads(line) for line in (run / "sittings.jsonl").read_text().splitlines()]
+    assert [s["env_steps"] for s in sittings] == [0, 40] and _steps(run) == 80
+    capsys.readouterr()
+    for bad, message in [(["tasks=cartpole"], "valid tasks:"), (["agents=dreamer"], "valid: equidreamer"),
+                         (["task=cartpole_swingup"], "task is set per run by the sweep"),
+                         (["seeds=a"], "seeds are integers"), (["launcher=mpi"], "valid: local, ray, slurm"),
+                         (["model.unitz=3"], "unknown key 'unitz'")]:
+        assert sweep.main([f"out={tmp_path / 'bad'}", *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "bad").exists()

@@ -1,0 +1,81 @@
+"""``python -m dreamer.report sweep=…``: the statistics of a sweep on runs whose returns are known."""
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from dreamer import report, sweep_report
+from dreamer.config import TrainConfig
+
+
+def _run(root, task, agent, seed, evals, train, steps):
+    """A run folder as dreamer.train leaves it: config, sittings and metrics rows."""
+    name = f"{task}-{agent}-s{seed}"
+    logdir = root / "runs" / name
+    logdir.mkdir(parents=True)
+    config = {**dataclasses.asdict(TrainConfig(task=task, agent=agent, seed=seed).resolved()),
+              "train_ratio": 64.0, "encoder_source": "random (seed 0)"}
+    (logdir / "config.json").write_text(json.dumps(config))
+    sitting = {"started": "2026-12-16T10:00:00+00:00", "env_steps": 0, "code": "abc",
+               "machine": "test machine", "precision": "float32"}
+    (logdir / "sittings.jsonl").write_text(json.dumps(sitting) + "\n")
+    rows = [{"env_steps": s, "wall_s": s / 100, "eval/return": v} for s, v in evals]
+    rows += [{"env_steps": s, "wall_s": s / 100, "train/return": v} for s, v in train]
+    rows.append({"env_steps": steps, "wall_s": steps / 100, "updates": 1.0, "loss/world_model": 1.0})
+    rows.sort(key=lambda r: r["env_steps"])
+    (logdir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return name
+
+
+@pytest.fixture
+def sweep(tmp_path):
+    root = tmp_path / "sweep"
+    steps = list(range(10_000, 100_001, 10_000))
+    names = []
+    for seed, offset in [(0, 0.0), (1, 100.0)]:
+        evals = [(s, s / 100 + offset) for s in steps]
+        train = [(95_000, 500.0 + offset), (45_000, 300.0 + offset)]
+        names.append(_run(root, "cartpole_swingup", "equidreamer", seed, evals, train, 100_000))
+        names.append(_run(root, "cartpole_swingup", "dreamerv3", seed, [(s, s / 200) for s in steps], [],
+                          100_000))
+    (root / "sweep.json").write_text(json.dumps({"settings": {}, "runs": {n: [] for n in names}}))
+    return root
+
+
+def test_rolling_mean_and_bootstrap_interval():
+    assert np.allclose(sweep_report.rolling(np.array([1.0, 2, 3, 4]), 2), [1, 1.5, 2.5, 3.5])
+    rng = np.random.default_rng(0)
+    low, high = sweep_report.bootstrap_ci(np.array([1.0, 2.0, 3.0, 4.0]), rng)
+    assert 1.0 <= low < 2.5 < high <= 4.0
+    assert np.isnan(sweep_report.bootstrap_ci(np.array([1.0]), rng)[0])  # one seed: no interval
+
+
+def test_sweep_report_curves_table_aggregates_and_provenance(sweep, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert report.main([f"sweep={sweep}", f"out={out}"]) == 0
+    with open(out / "curves.csv") as f:
+        curves = list(csv.DictReader(f))
+    hero = [r for r in curves if r["agent"] == "equidreamer"]
+    # at 30k: per seed the mean of evaluations 100, 200, 300 (+100 for seed 1), then the mean over seeds
+    at_30k = next(r for r in hero if r["env_steps"] == "30000")
+    assert float(at_30k["mean"]) == pytest.approx(250.0) and at_30k["seeds"] == "2"
+    assert float(at_30k["low"]) <= 250.0 <= float(at_30k["high"])
+    table = (out / "table.md").read_text()
+    # eval at 100k: 1000 and 1100; training episodes in (90k, 100k]: 500 and 600
+    assert "| cartpole_swingup | 100k | **equidreamer** | 2 | 1050 ± 71 | 550 ± 71 |" in table
+    assert "| cartpole_swingup | 50k | **equidreamer** | 2 | 550 ± 71 | 350 ± 71 |" in table
+    assert "dreamerv3_2024 (reference) | 10 | – | 597 ± 155 |" in table  # the references beside ours
+    assert "drqv2 (reference) | 10 | 626 ± 268 | – |" in table
+    aggregates = (out / "aggregates.md").read_text()
+    assert "P(equidreamer > dreamerv3) | 1.000" in aggregates  # every seed of ours scores higher
+    with open(out / "aggregates.csv") as f:
+        rows = {(r["agent"], r["metric"]): float(r["estimate"]) for r in csv.DictReader(f)}
+    assert rows["dreamerv3", "IQM"] == pytest.approx(0.5)  # 500 / 1000 for both seeds
+    assert rows["equidreamer", "mean"] == pytest.approx(1.05)
+    summary = json.loads((out / "summary.json").read_text())
+    run = next(r for r in summary["runs"] if r["agent"] == "equidreamer" and r["seed"] == 1)
+    assert run["code"] == ["abc"] and run["machines"] == ["test machine"] and run["precision"] == ["float32"]
+    assert run["changed_settings"] == {"train_ratio": 64.0} and run["encoder_source"] == "random (seed 0)"
+    assert (out / "curves.png").is_file()
