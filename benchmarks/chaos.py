@@ -47,16 +47,18 @@ def _start(logdir: Path, log, steps: int) -> subprocess.Popen:
         stdout=log, stderr=log, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
 
 
-def _writing(logdir: Path, since: float) -> bool:
-    """A temporary file of this sitting exists: a checkpoint, replay chunk or log rewrite is being
-    written (an earlier kill's leftover, older than ``since``, does not count)."""
+def _writing(logdir: Path, since: float) -> str | None:
+    """What this sitting is writing, if a temporary file of it exists: "checkpoint", "replay chunk" or
+    the file's name (a log rewrite); an earlier kill's leftover, older than ``since``, does not count."""
     for tmp in [*logdir.glob("*.tmp"), *(logdir / "replay").glob("*.tmp")]:
         try:
             if tmp.stat().st_mtime >= since:
-                return True
+                name = tmp.name.removesuffix(".tmp")
+                return "checkpoint" if name == "checkpoint.pt" else \
+                    "replay chunk" if tmp.parent.name == "replay" else name
         except FileNotFoundError:  # renamed into place meanwhile
             pass
-    return False
+    return None
 
 
 def check(logdir: Path, furthest: int) -> dict:
@@ -122,7 +124,7 @@ def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS,
         proc.wait()
         metrics = logdir / "metrics.jsonl"
         furthest = max((r["env_steps"] for r in read_jsonl(metrics)), default=0) if metrics.exists() else 0
-        row = {"kill": i + 1, "when": "during a write" if writing else "random",
+        row = {"kill": i + 1, "when": f"during a write ({writing})" if writing else "random",
                "alive_s": round(time.monotonic() - started, 1), "furthest": furthest}
         if not (logdir / "checkpoint.pt").exists():  # killed before the first checkpoint: nothing to keep
             row.update(checkpoint_step=None, lost=furthest, ok=furthest <= INTERVAL)

@@ -28,7 +28,7 @@ from cli import UserError
 from .config import AblateConfig
 from .launch import listed, run_all, train_args
 from .provenance import code_version, machine
-from .report import read_metrics, read_sittings
+from .runs import read_metrics, read_sittings
 
 # The arms of the learning A/B, as changes to the defaults.
 ARMS: dict[str, list[str]] = {

@@ -26,24 +26,7 @@ from cli import UserError
 
 from .config import ReportConfig
 from .provenance import machine
-from .storage import read_jsonl
-
-
-def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
-    path, config = logdir / "metrics.jsonl", logdir / "config.json"
-    if not path.is_file() or not config.is_file():
-        raise UserError(f"{logdir} is not a run directory (no metrics.jsonl and config.json); "
-                        "train first with python -m dreamer.train")
-    try:
-        return json.loads(config.read_text()), read_jsonl(path)
-    except json.JSONDecodeError:
-        raise UserError(f"{config} is not valid JSON; it is rewritten at every start of the run") from None
-
-
-def read_sittings(logdir: Path) -> list[dict]:
-    """The starts and resumes of a run (``sittings.jsonl``: time, env steps, code commit, machine)."""
-    path = logdir / "sittings.jsonl"
-    return read_jsonl(path) if path.is_file() else []
+from .runs import read_metrics, read_sittings
 
 
 def summarise(config: dict, rows: list[dict]) -> dict:

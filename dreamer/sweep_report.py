@@ -31,7 +31,7 @@ import envs
 from cli import UserError
 
 from .config import TrainConfig
-from .report import read_metrics, read_sittings
+from .runs import read_metrics, read_sittings
 
 BUDGETS = (50_000, 100_000)
 WINDOW = 10           # evaluations in the rolling mean of a curve (fig. 4)

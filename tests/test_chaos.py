@@ -9,6 +9,6 @@ import chaos  # noqa: E402 - needs the sys.path entry above
 
 def test_three_kills_lose_nothing(tmp_path):
     results = chaos.run(tmp_path, kills=3, seed=0, log=lambda line: None, steps=1600, window=(4.0, 8.0))
-    assert len(results) == 3 and any(r["when"] == "during a write" for r in results)
+    assert len(results) == 3 and any(r["when"].startswith("during a write (") for r in results)
     assert all(r["ok"] for r in results), results
     assert all(r["lost"] <= chaos.INTERVAL for r in results)
