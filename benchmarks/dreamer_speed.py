@@ -38,13 +38,17 @@ CONTENDERS = [  # (name, agent kind, symmetry)
     ("EquiDreamer, D_1 (cartpole)", "equidreamer", CARTPOLE),
     ("EquiDreamer, D_2 (reacher)", "equidreamer", REACHER),
     ("EquiDreamer, C_4 (manipulation)", "equidreamer", MANIPULATION),
+    ("EquiDreamer-SwAV, D_1 (cartpole)", "equidreamer_swav", CARTPOLE),
 ]
 
 
 def batch_for(agent: Agent, B: int = 16, T: int = 64) -> dict:
-    wm = agent.world_model
+    wm, layout = agent.world_model, agent.layout
+    observation = {"embed": torch.randn(B, T, wm.obs_model.rho_embed.dim).half()}  # replay stores float16
+    if AGENTS[agent.kind].observation != "embedding":  # the agents that train their encoder read frames
+        observation = {"image": torch.randint(0, 256, (B, T, *layout.image_shape), dtype=torch.uint8)}
     return {
-        "embed": torch.randn(B, T, wm.obs_model.rho_embed.dim).half(),  # replay stores float16
+        **observation,
         "action": torch.rand(B, T, wm.rssm.rho_action.dim) * 2 - 1,
         "reward": torch.rand(B, T), "cont": torch.ones(B, T), "is_first": torch.zeros(B, T),
     }

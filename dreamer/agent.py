@@ -1,12 +1,14 @@
-"""The three agents from one switch (§5): EquiDreamer, Dreamer+ and DreamerV3.
+"""The agents from one switch (§5, app. B): EquiDreamer, Dreamer+, DreamerV3 and the SwAV pair.
 
-| agent        | group             | observation model                                        |
-|--------------|-------------------|----------------------------------------------------------|
-| equidreamer  | the task's group  | predict the frozen encoder's frame-averaged embedding    |
-| dreamer_plus | C_1 (none)        | the same, without equivariance (the paper's ablation)    |
-| dreamerv3    | C_1 (none)        | CNN encoder trained end-to-end, image reconstruction     |
+| agent            | group             | observation model                                        |
+|------------------|-------------------|----------------------------------------------------------|
+| equidreamer      | the task's group  | predict the frozen encoder's frame-averaged embedding    |
+| dreamer_plus     | C_1 (none)        | the same, without equivariance (the paper's ablation)    |
+| dreamerv3        | C_1 (none)        | CNN encoder trained end-to-end, image reconstruction     |
+| equidreamer_swav | the task's group  | equivariant SwAV: prototypes per fibre (app. B)          |
+| dreamer_pro      | C_1 (none)        | the same, without equivariance (DreamerPro's objective)  |
 
-All three are the same classes; the group and the observation model are the only differences.
+All are the same classes; the group and the observation model are the only differences.
 ``compute_dtype`` is the precision of their products and activations (``dreamer.runtime``): with
 bfloat16 every update and every action runs under autocast, over float32 master weights.
 Latents are Gaussian for all three (the paper's choice, app. D.1), so the DreamerV3 baseline
@@ -26,6 +28,7 @@ from .observations import DMC_PIXELS, ObservationLayout
 from .rssm import State
 from .runtime import autocast
 from .spaces import Spaces
+from .swav import SwAVPrediction
 from .world_model import EmbeddingPrediction, ImageReconstruction, WorldModel
 
 
@@ -50,6 +53,8 @@ class Agent(nn.Module):
             if rho_embed is None:
                 raise ValueError(f"the {kind} agent predicts an embedding: give its representation rho_embed")
             obs_model = EmbeddingPrediction(spaces, rho_embed, cfg.mlp_layers)
+        elif spec.observation == "swav":
+            obs_model = SwAVPrediction(spaces, layout.image_shape, cfg)
         else:
             obs_model = ImageReconstruction(spaces, layout.image_shape, cfg.cnn_depth, cfg.mlp_layers)
         self.world_model = WorldModel(spaces, obs_model, cfg)
@@ -110,6 +115,8 @@ class Agent(nn.Module):
         loss.backward()
         metrics["grad_norm/world_model"], metrics["finite/world_model"] = self._step(
             self.model_opt, self.world_model.parameters(), loss, self.cfg.model_clip)
+        if metrics["finite/world_model"]:
+            self.world_model.obs_model.after_update()
         return metrics, post
 
     def diagnose(self, batch: dict) -> dict:

@@ -35,6 +35,9 @@ AGENTS: dict[str, AgentSpec] = {
     "equidreamer": AgentSpec(equivariant=True, observation="embedding"),
     "dreamer_plus": AgentSpec(equivariant=False, observation="embedding"),  # the paper's ablation
     "dreamerv3": AgentSpec(equivariant=False, observation="image"),  # CNN trained end to end
+    # the paper's other observation model (app. B): equivariant SwAV, and its plain (DreamerPro) form
+    "equidreamer_swav": AgentSpec(equivariant=True, observation="swav"),
+    "dreamer_pro": AgentSpec(equivariant=False, observation="swav"),
 }
 CRITIC_TARGETS = ("slow", "online")
 ACTOR_GRADS = ("reinforce", "backprop")
@@ -87,8 +90,19 @@ class ModelConfig:
     ac_eps: float = 1e-8      # Adam's ε of the actor and critic (DreamerV3: 1e-5)
     model_clip: float = 1000.0
     ac_clip: float = 100.0
-    # DreamerV3 baseline: CNN encoder/decoder depth
+    # DreamerV3 baseline and SwAV agents: CNN encoder/decoder depth
     cnn_depth: int = 32
+    # SwAV agents (app. B; values of DreamerPro's code for DMC): prototypes, their dimension (per
+    # fibre), softmax temperature, Sinkhorn-Knopp ε and iterations, the momentum copy's step, the
+    # updates before the prototypes learn, the views' largest shift in pixels
+    swav_prototypes: int = 2500
+    swav_dim: int = 32
+    swav_temperature: float = 0.1
+    swav_eps: float = 0.0125
+    swav_iterations: int = 3
+    swav_momentum: float = 0.05
+    swav_freeze: int = 10_000
+    swav_shift: int = 3
 
     def __post_init__(self):
         for name, valid in (("critic_target", CRITIC_TARGETS), ("actor_grad", ACTOR_GRADS)):

@@ -30,7 +30,20 @@ from .rssm import RSSM, State
 from .spaces import Spaces
 
 
-class EmbeddingPrediction(nn.Module):
+class ObservationModel(nn.Module):
+    """What every observation model gives the world model: ``embed(batch)`` (the posterior's input e_t),
+    ``loss(feat, batch, embed)`` and ``baseline(batch, embed)`` per step; :meth:`prepare` and
+    :meth:`after_update` are for the models that need them (the SwAV model's views and momentum copy)."""
+
+    def prepare(self, tm: dict) -> dict:
+        """The time-major batch as this model reads it."""
+        return tm
+
+    def after_update(self) -> None:
+        """Called after each optimiser step of the world model."""
+
+
+class EmbeddingPrediction(ObservationModel):
     """ê_t = f(h_t, z_t) ∈ ρ_e, loss 1 − cos(ê_t, e_t) against the cached frame-averaged embedding (eq. 7)."""
 
     def __init__(self, spaces: Spaces, rho_image: Representation, layers: int):
@@ -64,7 +77,7 @@ class EmbeddingPrediction(nn.Module):
         return loss
 
 
-class ImageReconstruction(nn.Module):
+class ImageReconstruction(ObservationModel):
     """DreamerV3's pixel path: CNN encoder (trained with the model) and CNN decoder; vectors enter
     as symlog values and are decoded by an MLP."""
 
@@ -145,7 +158,8 @@ class WorldModel(nn.Module):
         a_{t-1} before observation t; "reward" (B, T), received on arriving at observation t;
         "cont" (B, T), 0 where observation t is terminal; "is_first" (B, T). ``noise`` (T, B, ρ_z.dim)
         drives the posterior samples (None: drawn)."""
-        tm = {k: v.transpose(0, 1) for k, v in batch.items()}  # time-major for the recurrence
+        # time-major for the recurrence
+        tm = self.obs_model.prepare({k: v.transpose(0, 1) for k, v in batch.items()})
         embed = self.obs_model.embed(tm)
         post, prior = self.rssm.observe(embed, wide(tm["action"]), tm["is_first"], noise=noise)
         feat = post.feat

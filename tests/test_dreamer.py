@@ -12,6 +12,7 @@ from dreamer.session import Session
 from envs.dmc.domains import DOMAINS
 from envs.manipulation.tasks import SYMMETRY as MANIPULATION
 from envs.symmetry import Symmetry
+from groups import transform_image
 from equinn.fourier import FourierProduct
 
 # The symmetries the tasks declare (envs): cartpole/acrobot (D_1 sign), cup catch (D_1 standard),
@@ -30,6 +31,9 @@ SYMMETRIES = {
 EMBED_FIELDS = 3
 SIZES = dict(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
 SMALL = ModelConfig(**SIZES)
+# the SwAV agents at the test sizes, the prototypes learning from the first update, views unshifted
+# (the loss is then a function of the batch alone; a drawn shift is equivariant in distribution only)
+SWAV = SMALL.replace(swav_prototypes=16, swav_dim=4, swav_freeze=0, swav_shift=0)
 
 
 def small(cfg: ModelConfig) -> ModelConfig:
@@ -99,6 +103,7 @@ def _transform_batch(agent, g, batch):
     for key in agent.layout.vectors:
         out[key] = _act(agent.symmetry.observation[key], g, batch[key])
     out["action"] = _act(wm.rssm.rho_action, g, batch["action"])
+    out["image"] = transform_image(g, batch["image"])  # what the SwAV agents' trained encoder reads
     return out
 
 
@@ -241,17 +246,18 @@ def test_world_model_overfits_a_tiny_dataset(kind):
 
 
 @pytest.mark.parametrize("name", ["cup D_1", "manipulation C_4"])  # without and with vector observations
-@pytest.mark.parametrize("kind", ["equidreamer", "dreamer_plus", "dreamerv3"])
+@pytest.mark.parametrize("kind", list(AGENTS))
 def test_one_full_update_gives_finite_gradients_everywhere(kind, name):
     torch.manual_seed(0)
-    agent = Agent(kind, SYMMETRIES[name], SMALL, _layout(name), _rho_embed(kind, SYMMETRIES[name]))
+    agent = Agent(kind, SYMMETRIES[name], SWAV, _layout(name), _rho_embed(kind, SYMMETRIES[name]))
     batch = _batch(agent)
     metrics = agent.train_step(batch)
     assert all(torch.isfinite(torch.as_tensor(v)).all() for v in metrics.values())
     modules = [agent.world_model, agent.actor_critic.actor, agent.actor_critic.critic]
     for module in modules:
         for param_name, p in module.named_parameters():
-            assert p.grad is not None and torch.isfinite(p.grad).all(), f"{kind}, {name}: {param_name}"
+            if p.requires_grad:  # not the SwAV targets' momentum copy
+                assert p.grad is not None and torch.isfinite(p.grad).all(), f"{kind}, {name}: {param_name}"
 
 
 def test_parameter_counts_stay_close_across_groups():
@@ -310,3 +316,45 @@ def test_total_loss_is_invariant_for_every_recipe(name, recipe_name):
     transformed batch equal the original's, in float32 to rounding."""
     agent = _agent(name, cfg=small(recipe(recipe_name)))
     _assert_losses_invariant(agent, _batch(agent), RTOL, f"{recipe_name}: ")
+
+
+@pytest.mark.parametrize("name", ["cartpole D_1", "reacher D_2", "manipulation C_4"])
+def test_swav_agent_losses_are_invariant_and_its_posterior_equivariant(name):
+    """The equivariant SwAV observation model (app. B): the whole-model losses of a transformed batch
+    (images transformed too) equal the original's in float32, and the posterior of transformed images
+    is the transformed posterior."""
+    agent = _agent(name, "equidreamer_swav", SWAV)
+    batch = _batch(agent)
+    _assert_losses_invariant(agent, batch, RTOL, "swav: ", vector=True)
+    wm = agent.world_model
+    rssm, embed = wm.rssm, wm.obs_model.embed
+    T, B = batch["reward"].shape[1], batch["reward"].shape[0]
+    noise = torch.randn(T, B, rssm.rho_stoch.dim)
+    tm = {k: v.transpose(0, 1) for k, v in batch.items()}
+    with torch.no_grad():
+        post = rssm.posterior(embed(tm), tm["action"], tm["is_first"], noise=noise)
+        for g in agent.symmetry.group.elements:
+            moved = {k: v.transpose(0, 1) for k, v in _transform_batch(agent, g, batch).items()}
+            post_g = rssm.posterior(embed(moved), moved["action"], moved["is_first"],
+                                    noise=_act(rssm.rho_stoch, g, noise))
+            expected = _transform_state(rssm, g, post)
+            for field in ("h", "z", "mean", "std"):
+                _close(getattr(post_g, field), getattr(expected, field), f"swav posterior.{field}, g={g}")
+
+
+def test_swav_momentum_copy_and_frozen_prototypes():
+    """The targets' encoder trails the trained one by the momentum step; the prototypes stay put for
+    ``swav_freeze`` updates, then learn."""
+    agent = _agent("cartpole D_1", "equidreamer_swav", SWAV.replace(swav_freeze=2, swav_momentum=0.25))
+    obs = agent.world_model.obs_model
+    batch = _batch(agent)
+    protos = obs.prototypes.weight.detach().clone()
+    slow, fast = (next(m.parameters()).detach().clone() for m in (obs.momentum["encoder"], obs.encoder))
+    agent.train_world_model(batch)
+    expected = slow + 0.25 * (next(obs.encoder.parameters()).detach() - slow)
+    torch.testing.assert_close(next(obs.momentum["encoder"].parameters()), expected)
+    assert not torch.equal(next(obs.encoder.parameters()), fast)
+    agent.train_world_model(batch)
+    assert torch.equal(obs.prototypes.weight, protos) and obs.updates.item() == 2
+    agent.train_world_model(batch)
+    assert not torch.equal(obs.prototypes.weight, protos)

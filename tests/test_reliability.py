@@ -3,6 +3,7 @@ full disk, each with nothing lost and one line to say what happened."""
 import errno
 import json
 
+import pytest
 import torch
 
 from dreamer import train
@@ -24,13 +25,16 @@ def _rows_after(run, step):
             if r["env_steps"] > step]
 
 
-def test_resume_at_an_episode_boundary_equals_the_uninterrupted_run(tmp_path, capsys):
+@pytest.mark.parametrize("agent", ["equidreamer", "equidreamer_swav"])
+def test_resume_at_an_episode_boundary_equals_the_uninterrupted_run(tmp_path, capsys, agent):
     """Stopped at a checkpoint between episodes and resumed, a run is the uninterrupted run of the
-    same seed: the same weights, optimiser moments, random states and logged losses afterwards."""
+    same seed: the same weights (the SwAV targets' momentum copy and update count included), optimiser
+    moments, random states and logged losses afterwards."""
     whole, parts = tmp_path / "whole", tmp_path / "parts"
-    assert train.main([*EXACT, "steps=1400", f"logdir={whole}"]) == 0
-    assert train.main([*EXACT, "steps=1000", f"logdir={parts}"]) == 0
-    assert train.main([*EXACT, "steps=1400", f"logdir={parts}"]) == 0
+    settings = [*EXACT, f"agent={agent}", "model.swav_prototypes=16", "model.swav_dim=4"]
+    assert train.main([*settings, "steps=1400", f"logdir={whole}"]) == 0
+    assert train.main([*settings, "steps=1000", f"logdir={parts}"]) == 0
+    assert train.main([*settings, "steps=1400", f"logdir={parts}"]) == 0
     a, b = _state(whole), _state(parts)
     assert a["counters"]["updates"] == b["counters"]["updates"] > 0
     for key, value in a["agent"].items():

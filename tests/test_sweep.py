@@ -1,7 +1,10 @@
 """``python -m dreamer.sweep``: tasks × agents × seeds as ordinary training runs, through a local Ray
 cluster and through submitit's local executor (the SLURM path without a cluster); resubmitting skips
-finished runs and resumes interrupted ones."""
+finished runs and resumes interrupted ones. The launchers run as a user runs them, in their own
+process (Ray's workers and log handlers then never meet pytest's captured streams)."""
 import json
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -17,14 +20,18 @@ def _steps(run):
     return torch.load(run / "checkpoint.pt", weights_only=True)["counters"]["env_steps"]
 
 
+def _sweep(args):
+    done = subprocess.run([sys.executable, "-m", "dreamer.sweep", *args], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.parametrize("launcher", ["ray", "submitit_local"])
-def test_two_runs_through_a_launcher_then_nothing_to_do(tmp_path, capsys, launcher):
+def test_two_runs_through_a_launcher_then_nothing_to_do(tmp_path, launcher):
     out = tmp_path / "sweep"
     args = ["tasks=cartpole_swingup", "agents=equidreamer,dreamer_plus", "seeds=0", f"out={out}",
             f"launcher={launcher}", "cpus=1", "parallel=2", "time_min=10", *SMALL_RUNS, "steps=80"]
-    assert sweep.main(args) == 0, (out / "runs").glob("*/train.log")
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert result == {"runs": 2, "launched": 2, "failed": []}
+    assert _sweep(args) == {"runs": 2, "launched": 2, "failed": []}
     runs = sorted((out / "runs").iterdir())
     assert [r.name for r in runs] == ["cartpole_swingup-dreamer_plus-s0", "cartpole_swingup-equidreamer-s0"]
     assert all(_steps(r) == 80 for r in runs)
@@ -34,8 +41,7 @@ def test_two_runs_through_a_launcher_then_nothing_to_do(tmp_path, capsys, launch
     assert recorded["settings"]["launcher"] == launcher and len(recorded["runs"]) == 2
     if launcher == "submitit_local":
         assert any((out / "submitit").iterdir())  # submitit's job files
-    assert sweep.main(args) == 0  # resubmitted: both finished, nothing launched
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["launched"] == 0
+    assert _sweep(args)["launched"] == 0  # resubmitted: both finished, nothing launched
 
 
 def test_an_interrupted_run_resumes_and_bad_sweeps_exit_2(tmp_path, capsys):

@@ -20,8 +20,8 @@ def _run(tmp_path, *extra):
 
 
 @pytest.mark.parametrize("agent, precision", [("equidreamer", "float32"), ("dreamer_plus", "float32"),
-                                              ("dreamerv3", "float32"), ("equidreamer", "bfloat16"),
-                                              ("dreamerv3", "bfloat16")])
+                                              ("dreamerv3", "float32"), ("equidreamer_swav", "float32"),
+                                              ("equidreamer", "bfloat16"), ("dreamerv3", "bfloat16")])
 def test_smoke_run_end_to_end(tmp_path, agent, precision, capsys):
     assert _run(tmp_path, "task=cartpole_swingup", f"agent={agent}", f"precision={precision}") == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -36,12 +36,13 @@ def test_smoke_run_end_to_end(tmp_path, agent, precision, capsys):
     ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
     # master weights
     assert all(v.dtype == torch.float32 for v in ckpt["agent"].values() if v.is_floating_point())
-    # the replay stores what the model trains on: cached embeddings, or frames only for DreamerV3
+    # the replay stores what the model trains on: the frozen encoder's embeddings, or the frames for the
+    # agents that train their encoder (DreamerV3, SwAV)
     chunk = next((run / "replay").glob("*.npz"))
     with np.load(chunk) as f:
-        key = "image" if agent == "dreamerv3" else "embed"
+        key = "embed" if agent in ("equidreamer", "dreamer_plus") else "image"
         assert set(f.files) == {key, "action", "reward", "cont", "is_first"}
-        assert f[key].dtype == (np.uint8 if agent == "dreamerv3" else np.float16)
+        assert f[key].dtype == (np.uint8 if key == "image" else np.float16)
     assert evaluate.main([f"logdir={run}", "episodes=1"]) == 0
     assert len(json.loads(capsys.readouterr().out.strip().splitlines()[-1])["returns"]) == 1
 
