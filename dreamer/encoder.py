@@ -30,8 +30,8 @@ from cli import UserError
 from equinn import FrameAveraging
 from groups import Group
 
-from .config import EncoderConfig
 from . import pretrain_encoder
+from .config import EncoderConfig
 from .resnet import ResNet18, Upsampled
 
 IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
