@@ -5,8 +5,9 @@
 Batch 16 × 64 of cached embeddings (512 regular fields, as the frame-averaged ResNet-18 gives),
 default sizes (table 2), one world-model update and one actor-critic update with imagination of
 15 steps from all 1024 posterior states, in float32 and in bfloat16 (autocast). Compared:
-EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manipulation), and
-Dreamer+ (C_1 at equal parameter count, the paper's ablation), each in both precisions. Every
+EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manipulation),
+Dreamer+ (C_1 at equal parameter count, the paper's ablation) and the equivariant SwAV agent on D_1
+(a batch of 64×64 frames: it trains its encoder), each in both precisions. Every
 layer out of regular fields takes the product that ``equinn.fourier`` measured faster here.
 """
 from __future__ import annotations
