@@ -77,13 +77,8 @@ class EquivariantGRUCell(nn.Module):
             raise ValueError("only the plain cell (norm=False, update_bias=0) has an nn.GRUCell equivalent")
         w_ih, b_ih = self.input_gates._expand()
         w_hh, b_hh = self.hidden_gates._expand()
-        out = nn.GRUCell(
-            self.rho_input.dim,
-            self.rho_hidden.dim,
-            bias=b_ih is not None,
-            device=w_ih.device,
-            dtype=w_ih.dtype,
-        )
+        out = nn.GRUCell(self.rho_input.dim, self.rho_hidden.dim, bias=b_ih is not None, device=w_ih.device,
+                         dtype=w_ih.dtype)
         out.weight_ih.copy_(w_ih)
         out.weight_hh.copy_(w_hh)
         if b_ih is not None:

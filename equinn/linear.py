@@ -107,14 +107,8 @@ class EquivariantConv1x1(EquivariantLinear):
     @torch.no_grad()
     def export(self) -> nn.Conv2d:
         weight, bias = self._expand()
-        out = nn.Conv2d(
-            self.rho_in.dim,
-            self.rho_out.dim,
-            1,
-            bias=bias is not None,
-            device=weight.device,
-            dtype=weight.dtype,
-        )
+        out = nn.Conv2d(self.rho_in.dim, self.rho_out.dim, 1, bias=bias is not None, device=weight.device,
+                        dtype=weight.dtype)
         out.weight.copy_(weight[:, :, None, None])
         if bias is not None:
             out.bias.copy_(bias)
