@@ -15,8 +15,9 @@ def write_report(text: str, path: Path) -> None:
 
 
 def arguments(doc: str, report: str, rounds: int, extra=None) -> argparse.Namespace:
-    """The options every speed script takes (--rounds, --threads, --out), applied as training applies
-    them (``dreamer.runtime.configure``: torch threads, glibc keeping freed memory), and seed 0."""
+    """The options every speed script takes (--rounds, --threads, --out) and those ``extra(parser)``
+    adds, applied as training applies them (``dreamer.runtime.configure``: torch threads, glibc
+    keeping freed memory), and seed 0."""
     import torch
 
     from dreamer.runtime import configure
@@ -25,6 +26,8 @@ def arguments(doc: str, report: str, rounds: int, extra=None) -> argparse.Namesp
     parser.add_argument("--rounds", type=int, default=rounds)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / f"{report}.md")
+    if extra is not None:
+        extra(parser)
     args = parser.parse_args()
     configure(args.threads)
     torch.manual_seed(0)

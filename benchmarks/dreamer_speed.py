@@ -1,6 +1,7 @@
 """Cost of one update on this machine, per group and precision, and the parameter counts of table 1.
 
-    python benchmarks/dreamer_speed.py      # writes benchmarks/results/dreamer_speed.md
+    python benchmarks/dreamer_speed.py [--peer-python VENV/bin/python]
+        # writes benchmarks/results/dreamer_speed.md
 
 Batch 16 × 64 of cached embeddings (512 regular fields, as the frame-averaged ResNet-18 gives),
 default sizes (table 2), one world-model update and one actor-critic update with imagination of
@@ -9,11 +10,16 @@ EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manip
 Dreamer+ (C_1 at equal parameter count, the paper's ablation) and the equivariant SwAV agent on D_1
 (a batch of 64×64 frames: it trains its encoder), each in both precisions. Every
 layer out of regular fields takes the product that ``equinn.fourier`` measured faster here.
+With ``--peer-python``, SheepRL's DreamerV3 update (``benchmarks/peers.py``, run in that venv: it
+cannot share ours) is timed in the same run, after ours, with the same threads and allocator setting.
 """
 from __future__ import annotations
 
 import datetime
+import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -98,8 +104,31 @@ def resnet_embedding(kind: str, symmetry):
     return AGENTS[kind].symmetry(symmetry).group.regular * ResNet18.out_dim
 
 
+PEER = "SheepRL DreamerV3 (S, 64² pixels; peer)"
+
+
+def peer_updates(python: str, rounds: int, threads: int) -> dict:
+    """SheepRL's update per precision, from ``benchmarks/peers.py`` run by ``python`` (its venv)."""
+    # glibc keeps freed memory there too, as ``dreamer.runtime.configure`` makes it here
+    env = {**os.environ, "MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(2**31 - 1)}
+    results = {}
+    for dtype in PRECISIONS:
+        command = [python, str(Path(__file__).parent / "peers.py"), "--precision", label(dtype),
+                   "--rounds", str(rounds), "--threads", str(threads)]
+        done = subprocess.run(command, capture_output=True, text=True, env=env)
+        if done.returncode:
+            raise SystemExit(f"the peer failed ({' '.join(command)}):\n{done.stderr[-2000:]}")
+        results[dtype] = json.loads(done.stdout.strip().splitlines()[-1])
+    return results
+
+
+def label(dtype: torch.dtype) -> str:
+    return str(dtype).removeprefix("torch.")
+
+
 def main() -> int:
-    args = arguments(__doc__, "dreamer_speed", rounds=5)
+    args = arguments(__doc__, "dreamer_speed", rounds=5, extra=lambda p: p.add_argument(
+        "--peer-python", help="the python of a venv with sheeprl (benchmarks/peers.py)"))
     rates = {dtype: gemm_rate(dtype) for dtype in PRECISIONS}
     rows = {}
     for dtype in PRECISIONS:
@@ -109,15 +138,13 @@ def main() -> int:
             batch = batch_for(agent)
             wm, ac = time_updates(agent, batch, args.rounds)
             rows[name, dtype] = (wm, ac, update_flops(agent, batch))
-
-    def label(dtype):
-        return str(dtype).removeprefix("torch.")
+    peer = peer_updates(args.peer_python, args.rounds, args.threads) if args.peer_python else None
 
     lines = [
         f"# EquiDreamer update cost — {datetime.date.today().isoformat()}",
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Code: {code_version()}. Command: `python benchmarks/dreamer_speed.py --rounds {args.rounds}` "
+        f"Code: {code_version()}. Command: `python benchmarks/dreamer_speed.py {' '.join(sys.argv[1:])}` "
         "(medians; batch 16 × 64, imagination 15 steps from 1024 states; "
         "glibc keeps freed memory, as in training).",
         "",
@@ -136,6 +163,12 @@ def main() -> int:
             lines.append(f"| {name} | {label(dtype)} | {wm:.3f} s | {ac:.3f} s | {wm + ac:.3f} s | "
                          f"{flops / 1e9:.0f} | "
                          f"{floor:.3f} s | {(wm + ac) / floor:.1f}× | {(wm + ac) / base:.2f}× |")
+        if peer:
+            p = peer[dtype]
+            floor = p["flops"] / rates[dtype]
+            t = p["seconds"]
+            lines.append(f"| {PEER} | {label(dtype)} | — | — | {t:.3f} s | {p['flops'] / 1e9:.0f} | "
+                         f"{floor:.3f} s | {t / floor:.1f}× | {t / base:.2f}× |")
     fourier = sorted(k for k, v in block_product_choices().items() if v)
     lines += [
         "",
@@ -144,6 +177,7 @@ def main() -> int:
         "implementation of the same update runs faster than that here. / Dreamer+: total against Dreamer+'s "
         "in the same precision.",
         "",
+        *(peer_note(peer[PRECISIONS[0]]) if peer else []),
         f"Layers that took the Fourier-basis product (`equinn.fourier`, measured here): "
         f"{'; '.join(fourier) if fourier else 'none — the dense product measured faster for every layer'}.",
         "",
@@ -151,6 +185,12 @@ def main() -> int:
     ]
     write_report("\n".join(lines) + "\n", args.out)
     return 0
+
+
+def peer_note(p: dict) -> list[str]:
+    return [f"The peer: {p['version']}, {p['parameters'] / 1e6:.1f} M parameters, SheepRL's DMC pixel "
+            "experiment at batch 16 × 64 (`benchmarks/peers.py`); it encodes and reconstructs 64 × 64 frames "
+            "with its CNNs, where ours read cached embeddings.", ""]
 
 
 def parameter_table() -> list[str]:
