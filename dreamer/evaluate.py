@@ -1,11 +1,14 @@
 """Evaluation of a trained run:
 
     python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]
-        [values=true]
+        [values=true] [explore=true]
 
 
 the trained agent of a run directory, E episodes with the policy's mode, returns printed as JSON;
-``video=eval.gif`` also writes the first episode as a GIF (:mod:`dreamer.video`).
+``video=eval.gif`` also writes the first episode as a GIF (:mod:`dreamer.video`). ``explore=true``
+samples the actions instead, as the training episodes do (the returns DreamerV3 reports): while the
+policy's std is large, its mode can be a different policy — one whose mean action alone never
+swings the pole up, say.
 
 ``values=true`` also checks the learned heads against what the episodes actually gave:
 - the critic v(s_t) against the discounted return-to-go G_t = Σ_k γ^k r_{t+1+k} observed after s_t
@@ -74,7 +77,7 @@ def calibration(values: list[np.ndarray], predicted_rewards: list[np.ndarray], r
 
 
 def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None,
-             values: bool = False) -> dict:
+             values: bool = False, explore: bool = False) -> dict:
     path = Path(logdir) / checkpoint.CHECKPOINT
     if not path.is_file():
         raise UserError(f"no checkpoint in {logdir} (expected {path}); "
@@ -92,11 +95,13 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         rewards[episode].append(reward)
 
     try:
+        torch.manual_seed(seed)  # the exploration noise, so that a rerun gives the same returns
         returns = session.evaluate(episodes, seed=seed, video=None if video is None else Path(video),
-                                   on_step=record if values else None)
+                                   on_step=record if values else None, explore=explore)
     finally:
         session.close()
-    report = {"returns": returns, "mean": float(np.mean(returns)), "std": float(np.std(returns))}
+    report = {"policy": "sampled" if explore else "mode", "returns": returns, "mean": float(np.mean(returns)),
+              "std": float(np.std(returns))}
     if video is not None:
         report["video"] = video
     if values:

@@ -72,11 +72,13 @@ class Session:
     def obs_batch(self, x: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
         return {k: torch.from_numpy(np.asarray(v)[None]).to(self.device) for k, v in x.items()}
 
-    def evaluate(self, episodes: int, seed: int, video: Path | None = None, on_step=None) -> list[float]:
-        """Returns of ``episodes`` episodes with the policy's mode (no exploration noise), episode e
-        from ``seed + e``; with ``video``, the first episode's observations are written there as a
-        GIF. ``on_step(episode, state, reward)``, if given, sees each posterior state s_t and the
-        reward r_{t+1} its action earned. The environment is left mid-episode: reset it after."""
+    def evaluate(self, episodes: int, seed: int, video: Path | None = None, on_step=None,
+                 explore: bool = False) -> list[float]:
+        """Returns of ``episodes`` episodes with the policy's mode (no exploration noise; ``explore``:
+        sampled actions, as in training), episode e from ``seed + e``; with ``video``, the first
+        episode's observations are written there as a GIF. ``on_step(episode, state, reward)``, if
+        given, sees each posterior state s_t and the reward r_{t+1} its action earned. The
+        environment is left mid-episode: reset it after."""
         self.agent.eval()
         actor, returns, frames = Policy(self), [], []
         for episode in range(episodes):
@@ -86,7 +88,7 @@ class Session:
             while not done:
                 if video is not None and episode == 0:
                     frames.append(self.layout.pixels(obs["image"]))
-                action = actor(self.observe(obs), first, explore=False)
+                action = actor(self.observe(obs), first, explore=explore)
                 obs, reward, terminated, truncated, _ = self.env.step(action)
                 if on_step is not None:
                     on_step(episode, actor.state, float(reward))

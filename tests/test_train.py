@@ -106,6 +106,16 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert evaluate.main([f"logdir={tmp_path / 'run'}", "values=maybe"]) == 2
     assert "values must be true or false" in capsys.readouterr().err
 
+    # the sampling policy (explore=true) is another policy than the mode, and seeded: a rerun repeats it
+    def returns(*extra):
+        assert evaluate.main([f"logdir={tmp_path / 'run'}", "episodes=1", *extra]) == 0
+        out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        return out["policy"], out["returns"]
+
+    mode, sampled = returns(), returns("explore=true")
+    assert mode[0] == "mode" and sampled[0] == "sampled" and sampled[1] != mode[1]
+    assert returns("explore=true") == sampled and returns("explore=true", "seed=1") != sampled
+
     # the learning curve as committed files: CSVs from metrics.jsonl, a summary, a plot
     assert report.main([f"logdir={tmp_path / 'run'}", f"out={tmp_path / 'curve'}"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
