@@ -21,6 +21,11 @@ policy's std is large; a factor of several says the critic has not caught up wit
 The episodes run on the posterior's mean z_t; training only ever feeds the heads sampled latents,
 so ``sampled`` repeats both comparisons with z_t drawn from q(z_t | h_t, e_t) at every step (the
 same h_t): a large difference between the two says the heads rely on the posterior's noise level.
+``imagination`` checks what the actor learns from: out of every posterior state s_t, the model
+imagines the imagination horizon H under the episodes' policy (its mode, or samples with
+``explore``) and its reward head sums the rewards it predicts, against the rewards the episode then
+received, r_{t+1} + … + r_{t+H}. With accurate heads on the real states, an imagined sum far above
+the received one says the dynamics promise the policy what the environment does not give it.
 """
 from __future__ import annotations
 
@@ -106,7 +111,35 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         report["video"] = video
     if values:
         report.update(head_calibration(agent, feats, rewards, cfg.model.gamma, seed, session.device))
+        report["imagination"] = imagination_check(agent, feats, rewards, cfg.model.horizon, explore, seed)
     return report
+
+
+def imagination_check(agent, feats: list[list], rewards: list[list], horizon: int, explore: bool,
+                      seed: int) -> dict:
+    """The H-step reward sums the model imagines out of each posterior state of the episodes against
+    those received after it (module docstring), over the steps with H steps left in their episode."""
+    from .rssm import State
+
+    torch.manual_seed(seed)
+    actor, rssm = agent.actor_critic.actor, agent.world_model.rssm
+    policy = (lambda f: actor.sample(f).clamp(-1, 1)) if explore else (lambda f: actor.mode(f).clamp(-1, 1))
+    predicted, actual = [], []
+    for episode, received in zip(feats, rewards):
+        n = len(received) - horizon + 1
+        if n <= 0:
+            continue
+        h, z, mean, std = (torch.cat([getattr(s, k) for s in episode[:n]]) for k in ("h", "z", "mean", "std"))
+        noise = None if explore else torch.zeros(horizon, n, rssm.rho_stoch.dim, device=h.device)
+        with torch.no_grad(), agent.autocast():
+            traj, _ = rssm.imagine(State(h, z, mean, std), policy, horizon, noise)
+            predicted.append(agent.world_model.reward(traj.feat[1:]).double().sum(0).cpu().numpy())
+        window = np.convolve(np.asarray(received), np.ones(horizon), "valid")  # r_{t+1} + … + r_{t+H}
+        actual.append(window[:n])
+    if not predicted:
+        return {"horizon": horizon, "steps": 0}
+    predicted, actual = np.concatenate(predicted), np.concatenate(actual)
+    return {"horizon": horizon, "steps": len(actual), **_compare(predicted, actual)}
 
 
 def head_calibration(agent, feats: list[list], rewards: list[list], gamma: float, seed: int, device) -> dict:

@@ -103,6 +103,11 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert sampled["value"]["steps"] == checked["value"]["steps"]
     assert sampled["value"]["actual_mean"] == checked["value"]["actual_mean"]
     assert sampled["value"]["predicted_mean"] != checked["value"]["predicted_mean"]
+    # imagination of H = 3 steps out of every state with 3 steps left: the predicted reward sums against
+    # the received ones (r_{t+1} + r_{t+2} + r_{t+3}, positive on cartpole)
+    imagined = checked["imagination"]
+    assert imagined["horizon"] == 3 and imagined["steps"] == 250 - 3 + 1
+    assert imagined["actual_mean"] == pytest.approx(3 * checked["reward"]["actual_mean"], rel=0.05)
     assert evaluate.main([f"logdir={tmp_path / 'run'}", "values=maybe"]) == 2
     assert "values must be true or false" in capsys.readouterr().err
 
