@@ -283,3 +283,23 @@ def test_one_update_of_every_recipe_is_finite(name):
     metrics = agent.train_step(_batch(agent))
     assert all(torch.isfinite(torch.as_tensor(v)).all() for v in metrics.values())
     assert ("loss/repval" in metrics) == (cfg.repval > 0)
+
+
+def test_imagination_check_sums_the_predicted_and_received_rewards_after_each_state():
+    """``dreamer.evaluate``'s imagination check: out of each state with H steps left, the imagined
+    reward sum against r_{t+1} + … + r_{t+H}. With a reward head that predicts 1 everywhere the
+    imagined sums are H; the received ones are window sums of the episode's rewards."""
+    from dreamer.evaluate import imagination_check
+    from dreamer.rssm import State
+
+    agent = _agent("cartpole D_1")
+    rssm = agent.world_model.rssm
+    states = [State(torch.randn(1, rssm.rho_deter.dim), torch.randn(1, rssm.rho_stoch.dim),
+                    torch.randn(1, rssm.rho_stoch.dim), torch.rand(1, rssm.rho_stoch.dim) + 0.1)
+              for _ in range(5)]
+    rewards = [1.0, 2.0, 3.0, 4.0, 5.0]  # rewards[t] = r_{t+1}, earned by the action at s_t
+    with mock.patch.object(type(agent.world_model), "reward", lambda self, feat: torch.ones(feat.shape[:-1])):
+        out = imagination_check(agent, [states, states[:1]], [rewards, rewards[:1]], 2, False, 0)
+    # windows of 2 over the first episode: 3, 5, 7, 9 (the second episode is too short to count)
+    assert out == {"horizon": 2, "steps": 4, "predicted_mean": 2.0, "actual_mean": 6.0,
+                   "mean_abs_error": 4.0, "correlation": None}
