@@ -68,7 +68,7 @@ def update_flops(agent: Agent, batch: dict) -> float:
 
     with FlopCounterMode(display=False) as counter:
         _, post = agent.train_world_model(batch)
-        agent.train_actor_critic(post.detach())
+        agent.train_actor_critic(post.detach(), batch)
     return counter.get_total_flops()
 
 
@@ -87,13 +87,13 @@ def gemm_rate(dtype: torch.dtype, rounds: int = 10) -> float:
 def time_updates(agent: Agent, batch: dict, rounds: int) -> tuple[float, float]:
     for _ in range(2):  # warm-up, and the Fourier-vs-dense measurements of every layer shape
         _, post = agent.train_world_model(batch)
-        agent.train_actor_critic(post.detach())
+        agent.train_actor_critic(post.detach(), batch)
     wm, ac = [], []
     for _ in range(rounds):
         t0 = time.perf_counter()
         _, post = agent.train_world_model(batch)
         t1 = time.perf_counter()
-        agent.train_actor_critic(post.detach())
+        agent.train_actor_critic(post.detach(), batch)
         t2 = time.perf_counter()
         wm.append(t1 - t0), ac.append(t2 - t1)
     return statistics.median(wm), statistics.median(ac)
