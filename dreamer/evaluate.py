@@ -43,6 +43,7 @@ from cli import UserError
 
 from . import checkpoint
 from .config import EvaluateConfig
+from .rssm import State
 from .runtime import configure, resolve_device
 from .session import Session
 
@@ -119,8 +120,6 @@ def imagination_check(agent, feats: list[list], rewards: list[list], horizon: in
                       seed: int) -> dict:
     """The H-step reward sums the model imagines out of each posterior state of the episodes against
     those received after it (module docstring), over the steps with H steps left in their episode."""
-    from .rssm import State
-
     torch.manual_seed(seed)
     actor, rssm = agent.actor_critic.actor, agent.world_model.rssm
     policy = (lambda f: actor.sample(f).clamp(-1, 1)) if explore else (lambda f: actor.mode(f).clamp(-1, 1))
