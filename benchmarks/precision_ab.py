@@ -62,14 +62,13 @@ def run_arm(run: Path, precision: str, seed: int, updates: int, path: Path, log=
     session = Session(cfg, device, log=lambda m: log(m))
     try:
         agent = session.agent
-        agent.load_state_dict(ckpt["agent"])
-        for name, opt in agent.optimizers().items():
-            opt.load_state_dict(ckpt["optimizers"][name])
         with tempfile.TemporaryDirectory() as tmp:  # a copy: restoring may rewrite a run's chunks
             for chunk in (run / "replay").glob("*.npz"):
                 shutil.copy(chunk, tmp)
             replay = Replay(cfg.capacity, session.replay_spec(), tmp)
-            replay.restore(total=ckpt["replay_total"])
+            # weights, optimiser states and replay as a resume restores them (the random states are
+            # replaced below: the batches and the noise are the arm's)
+            checkpoint.restore(ckpt, agent, np.random.default_rng(), replay, device)
         batches, rows = np.random.default_rng(BATCH_SEED), []
         torch.manual_seed(seed)
         agent.train()
