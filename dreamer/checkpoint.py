@@ -19,6 +19,7 @@ from .config import TrainConfig
 from .storage import atomic_write
 
 CHECKPOINT = "checkpoint.pt"
+WEIGHTS = "weights.pt"  # the agent alone, as dreamer.export writes it; loaded by the same load()
 FORMAT = 2
 # the settings a checkpoint must share with the command that resumes it
 COMPARED = ("task", "agent", "action_repeat", "model", "encoder", "batch", "length", "capacity")

@@ -254,13 +254,20 @@ class TrainConfig:
 @dataclass
 class EvaluateConfig:
     """``python -m dreamer.evaluate``: a run's agent on fresh episodes."""
-    logdir: str = ""             # the run directory (its checkpoint.pt)
+    logdir: str = ""             # a run directory (checkpoint.pt) or a dreamer.export folder (weights.pt)
     episodes: int = 5
     seed: int = 0                # episode e starts from seed + e
     device: str = "auto"
     video: Optional[str] = None  # a GIF of the first episode at this path
     values: bool = False         # also compare the critic and reward head with what the episodes gave
     explore: bool = False        # act with sampled actions (the policy that trains) instead of its mode
+
+
+@dataclass
+class ExportConfig:
+    """``python -m dreamer.export``: a run's trained agent without what only a resume needs."""
+    logdir: str = ""             # the run directory (its checkpoint.pt)
+    out: str = ""                # the folder that gets weights.pt
 
 
 @dataclass

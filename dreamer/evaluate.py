@@ -3,12 +3,12 @@
     python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]
         [values=true] [explore=true]
 
-
-the trained agent of a run directory, E episodes with the policy's mode, returns printed as JSON;
-``video=eval.gif`` also writes the first episode as a GIF (:mod:`dreamer.video`). ``explore=true``
-samples the actions instead, as the training episodes do (the returns DreamerV3 reports): while the
-policy's std is large, its mode can be a different policy — one whose mean action alone never
-swings the pole up, say.
+the trained agent of a run directory (or of a folder that :mod:`dreamer.export` wrote), E episodes
+with the policy's mode, returns printed as JSON; ``video=eval.gif`` also writes the first episode as
+a GIF (:mod:`dreamer.video`). ``explore=true`` samples the actions instead, as the training episodes
+do (the returns DreamerV3 reports): while the policy's std is large, its mode can be a different
+policy — one whose mean action alone never swings the pole up, say. ``encoder`` in the report says
+whether the frozen encoder built for the evaluation has the digest of the one the run trained on.
 
 ``values=true`` also checks the learned heads against what the episodes actually gave:
 - the critic v(s_t) against the discounted return-to-go G_t = Σ_k γ^k r_{t+1+k} observed after s_t
@@ -84,16 +84,18 @@ def calibration(values: list[np.ndarray], predicted_rewards: list[np.ndarray], r
 
 def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None,
              values: bool = False, explore: bool = False) -> dict:
-    path = Path(logdir) / checkpoint.CHECKPOINT
-    if not path.is_file():
-        raise UserError(f"no checkpoint in {logdir} (expected {path}); "
-                        "train first with python -m dreamer.train")
+    path = next((p for p in (Path(logdir) / checkpoint.CHECKPOINT, Path(logdir) / checkpoint.WEIGHTS)
+                 if p.is_file()), None)
+    if path is None:
+        raise UserError(f"no {checkpoint.CHECKPOINT} or {checkpoint.WEIGHTS} in {logdir}; "
+                        "train first with python -m dreamer.train, or export a run with dreamer.export")
     ckpt = checkpoint.load(path)
     cfg = ckpt["config"]
     configure(cfg.threads)
     session = Session(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
     agent = session.agent
     agent.load_state_dict(ckpt["agent"])
+    encoder = encoder_check(session, ckpt.get("encoder_sha") or _run_encoder_sha(Path(logdir)))
     feats, rewards = [[] for _ in range(episodes)], [[] for _ in range(episodes)]  # s_t and r_{t+1}
 
     def record(episode, state, reward):
@@ -108,12 +110,34 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         session.close()
     report = {"policy": "sampled" if explore else "mode", "returns": returns, "mean": float(np.mean(returns)),
               "std": float(np.std(returns))}
+    if encoder is not None:
+        report["encoder"] = encoder
     if video is not None:
         report["video"] = video
     if values:
         report.update(head_calibration(agent, feats, rewards, cfg.model.gamma, seed, session.device))
         report["imagination"] = imagination_check(agent, feats, rewards, cfg.model.horizon, explore, seed)
     return report
+
+
+def _run_encoder_sha(logdir: Path) -> str | None:
+    config = logdir / "config.json"
+    try:
+        return json.loads(config.read_text()).get("encoder_sha") if config.is_file() else None
+    except json.JSONDecodeError:
+        return None
+
+
+def encoder_check(session: Session, expected: str | None) -> dict | None:
+    """Whether the frozen encoder built here is the one the run trained on (their digests); None for
+    agents without one, or when the run recorded none. A mismatch is also said on stderr."""
+    if session.encoder is None or expected is None:
+        return None
+    sha = session.encoder.fingerprint()
+    if sha != expected:
+        print(f"warning: the encoder built here ({session.encoder.source}, sha {sha}) is not the run's "
+              f"(sha {expected}); the returns are the agent's on a different encoder", file=sys.stderr)
+    return {"sha": sha, "matches_run": sha == expected}
 
 
 def imagination_check(agent, feats: list[list], rewards: list[list], horizon: int, explore: bool,

@@ -320,3 +320,28 @@ def test_checkpoints_of_the_previous_format_load_and_newer_ones_are_refused(tmp_
     assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"has format {checkpoint.FORMAT + 1}, newer than this code reads" in err[0]
+
+
+def test_an_exported_agent_evaluates_as_its_run(tmp_path, capsys):
+    """``dreamer.export`` keeps the agent and drops what only a resume needs; the export evaluates to
+    the run's returns, and the report says whether the encoder built for it is the run's."""
+    from dreamer import export
+
+    run, out = tmp_path / "run", tmp_path / "export"
+    assert export.main([f"logdir={run}", f"out={out}"]) == 2 and not out.exists()  # nothing to export yet
+    assert _run(tmp_path, "task=cartpole_swingup") == 0
+    assert export.main([f"logdir={run}", f"out={out}"]) == 0
+    weights = torch.load(out / "weights.pt", weights_only=True)
+    assert set(weights) == {"format", "config", "counters", "agent", "encoder_sha"}
+    assert (out / "weights.pt").stat().st_size < (run / "checkpoint.pt").stat().st_size / 2
+    capsys.readouterr()
+    reports = []
+    for where in (run, out):
+        assert evaluate.main([f"logdir={where}", "episodes=2", "seed=3"]) == 0
+        reports.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1]))
+    assert reports[0] == reports[1] and reports[1]["encoder"]["matches_run"]
+    torch.save({**weights, "encoder_sha": "0" * 12}, out / "weights.pt")  # as if built elsewhere
+    assert evaluate.main([f"logdir={out}", "episodes=1"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out.strip().splitlines()[-1])["encoder"]["matches_run"] is False
+    assert "is not the run's" in captured.err
