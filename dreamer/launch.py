@@ -79,7 +79,8 @@ def finished(args: list[str]) -> bool:
     path = logdir_of(args) / checkpoint.CHECKPOINT
     if not path.is_file():
         return False
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    # mapped: only the counters are read, not the weights and optimiser states
+    state = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
     return state["counters"]["env_steps"] >= parse(args).steps
 
 
