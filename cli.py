@@ -1,20 +1,24 @@
 """The one command-line parser of every entry point: ``key=value`` arguments into a typed dataclass.
 
-Every command (``dreamer.train``, ``dreamer.evaluate``, ``dreamer.report``, ``dreamer.ablate``,
-``dreamer.pretrain_encoder``, ``envs.audit``) declares its settings as a dataclass and calls
-:func:`parse`; OmegaConf does the typing and the dotted keys of nested sections (``model.units=…``).
+Every command (``dreamer.train``, ``dreamer.evaluate``, ``dreamer.export``, ``dreamer.report``,
+``dreamer.ablate``, ``dreamer.sweep``, ``dreamer.pretrain_encoder``, ``envs.audit``) declares its
+settings as a dataclass and calls :func:`parse`; OmegaConf does the typing and the dotted keys of
+nested sections (``model.units=…``).
 A mistake is a :class:`UserError` with one line that names the valid choices, which each command's
-``main`` prints and answers with exit status 2 before it writes anything.
+``main`` prints and answers with exit status 2 before it writes anything (:func:`report` does both
+for the commands whose result is one JSON line).
 
 This module sits below ``envs`` and ``dreamer`` (it imports neither), so both raise the same error.
 """
 from __future__ import annotations
 
 import dataclasses
+import json
+import sys
 import typing
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
-__all__ = ["UserError", "parse", "at_least", "one_of"]
+__all__ = ["UserError", "parse", "at_least", "one_of", "report"]
 
 
 class UserError(ValueError):
@@ -106,3 +110,16 @@ def one_of(name: str, value, valid: Iterable, what: str = "valid") -> None:
     valid = list(valid)
     if value not in valid:
         raise UserError(f"unknown {name} {value!r}; {what}: {', '.join(map(str, valid))}")
+
+
+def report(run: Callable[[], dict], errors: tuple[type[Exception], ...] = ()) -> int:
+    """The exit status of a command whose result is one JSON line: ``run()``'s report printed, 0 —
+    or 1 where the report lists runs that ``failed``; a :class:`UserError` (or one of ``errors``, the
+    command's own one-line failures) printed as ``error: …`` on stderr, 2."""
+    try:
+        result = run()
+    except (UserError, *errors) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(result))
+    return 1 if result.get("failed") else 0

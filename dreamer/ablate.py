@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import datetime
-import json
 import sys
 from pathlib import Path
 
@@ -186,16 +185,13 @@ def _plot(options: dict, results: dict, path: Path) -> None:
 
 
 def main(argv: list[str]) -> int:
-    try:
+    def run() -> dict:
         cfg, options, forwarded = parse(argv)
         codes = run_all(commands(cfg, options, forwarded), cfg, options["out"],
                         log=lambda m: print(m, file=sys.stderr))
-        table = tabulate(options)
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps({"runs": table, "failed": [f"{a}-s{s}" for (a, s), c in codes.items() if c != 0]}))
-    return 1 if any(c != 0 for c in codes.values()) else 0
+        return {"runs": tabulate(options), "failed": [f"{a}-s{s}" for (a, s), c in codes.items() if c != 0]}
+
+    return cli.report(run)
 
 
 if __name__ == "__main__":

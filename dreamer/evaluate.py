@@ -186,16 +186,13 @@ def head_calibration(agent, feats: list[list], rewards: list[list], gamma: float
 
 
 def main(argv: list[str]) -> int:
-    try:
+    def run() -> dict:
         cfg = cli.parse(argv, EvaluateConfig, required={"logdir": "<run directory>"})
         cli.at_least(cfg, 1, ("episodes",))
         cli.at_least(cfg, 0, ("seed",))
-        report = evaluate(**dataclasses.asdict(cfg))
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(report))
-    return 0
+        return evaluate(**dataclasses.asdict(cfg))
+
+    return cli.report(run)
 
 
 if __name__ == "__main__":

@@ -52,14 +52,11 @@ def export(logdir: str, out: str) -> dict:
 
 
 def main(argv: list[str]) -> int:
-    try:
+    def run() -> dict:
         cfg = cli.parse(argv, ExportConfig, required={"logdir": "<run directory>", "out": "<folder>"})
-        report = export(cfg.logdir, cfg.out)
-    except (UserError, StorageError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(report))
-    return 0
+        return export(cfg.logdir, cfg.out)
+
+    return cli.report(run, errors=(StorageError,))
 
 
 if __name__ == "__main__":

@@ -120,21 +120,17 @@ def plot(summary: dict, rows: list[dict], path: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
-    try:
+    def run() -> dict:
         cfg = cli.parse(argv, ReportConfig, required={"out": "<folder>"})
         if bool(cfg.logdir) == bool(cfg.sweep):
             raise UserError("give logdir=<run directory> or sweep=<sweep folder>")
         if cfg.sweep:
             from . import sweep_report
 
-            summary = sweep_report.write(cfg.sweep, cfg.out)
-        else:
-            summary = write(cfg.logdir, cfg.out)
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(summary))
-    return 0
+            return sweep_report.write(cfg.sweep, cfg.out)
+        return write(cfg.logdir, cfg.out)
+
+    return cli.report(run)
 
 
 if __name__ == "__main__":

@@ -49,19 +49,17 @@ def parse(argv: list[str]) -> tuple[SweepConfig, dict[str, list[str]]]:
 
 
 def main(argv: list[str]) -> int:
-    try:
+    def run() -> dict:
         cfg, runs = parse(argv)
         out = Path(cfg.out)
         out.mkdir(parents=True, exist_ok=True)
         record = json.dumps({"settings": dataclasses.asdict(cfg), "runs": runs}, indent=1)
         atomic_write(out / "sweep.json", lambda f: f.write(record.encode()))
         codes = run_all(runs, cfg, out, log=lambda m: print(m, file=sys.stderr))
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    failed = sorted(k for k, c in codes.items() if c != 0)
-    print(json.dumps({"runs": len(runs), "launched": len(codes), "failed": failed}))
-    return 1 if failed else 0
+        failed = sorted(k for k, c in codes.items() if c != 0)
+        return {"runs": len(runs), "launched": len(codes), "failed": failed}
+
+    return cli.report(run)
 
 
 if __name__ == "__main__":
