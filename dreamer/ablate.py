@@ -39,6 +39,11 @@ ARMS: dict[str, list[str]] = {
     # a faster critic: in the A/B runs its values sat near 4 on states whose return-to-go was 0.5 as on
     # those where it was 27; at ratio 64 it makes 1/8 of DreamerV3's updates (ratio 512), so 8 × 3e-5
     "critic_lr": ["model.critic_lr=2.4e-4"],
+    # both: with slow targets each λ-return puts weight ~0.95 on v_slow, so v_slow, moving 1 % a step
+    # towards targets that move 5 % of its gap, takes ~2000 updates to close a gap — more than the
+    # 1406 updates of 50k env steps at ratio 64; online targets leave only the fit, which the rate speeds
+    "critic_fast": ["model.critic_target=online", "model.slowreg=1.0", "model.repval=0.3",
+                    "model.slow_critic=0.98", "model.critic_lr=2.4e-4"],
     "model_lr": ["model.model_lr=1e-4"],  # the paper code's world-model rate (table 2 says 1e-3)
     "gru_heads": ["model.gru_norm=true", "model.gru_update_bias=-1.0", "model.head_layers=2"],
     # the frozen encoder pretrained on scenes drawn across the state space instead of random-policy frames
