@@ -163,25 +163,29 @@ def _plot(options: dict, results: dict, path: Path) -> None:
         import matplotlib.pyplot as plt
     except ImportError:
         return
-    fig, (ev, tr) = plt.subplots(1, 2, figsize=(10, 4), dpi=110, sharey=True)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), dpi=110, sharex=True)
+    (ev, tr), (value, std) = axes
+    # what the A/B is about besides the returns: how far the critic has come, and the policy's std
+    panels = {ev: "eval/return", tr: "train/return", value: "critic/value", std: "actor/std_mean"}
     for i, arm in enumerate(options["arms"]):
-        color = f"C{i}"
         for j, seed in enumerate(options["seeds"]):
             r = results[arm, seed]
             if r is None:
                 continue
-            label = arm if j == 0 else None
-            evals = [(x["env_steps"], x["eval/return"]) for x in r["rows"] if "eval/return" in x]
-            train = [(x["env_steps"], x["train/return"]) for x in r["rows"] if "train/return" in x]
-            if evals:
-                ev.plot(*zip(*evals), marker="o", ms=3, color=color, label=label, alpha=0.8)
-            if train:
-                tr.plot(*zip(*train), color=color, label=label, alpha=0.6, lw=1)
+            for ax, key in panels.items():
+                points = [(x["env_steps"], x[key]) for x in r["rows"] if key in x]
+                if points:
+                    ax.plot(*zip(*points), color=f"C{i}", label=arm if j == 0 else None, alpha=0.7, lw=1,
+                            **({"marker": "o", "ms": 3} if ax is ev else {}))
     ev.set_title("evaluation (policy mode)")
     tr.set_title("training episodes")
-    for ax in (ev, tr):
-        ax.set_xlabel("environment steps")
+    value.set_title("critic value v(s) on imagined states (mean)")
+    std.set_title("policy std (mean)")
+    for ax in axes.flat:
         ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("environment steps")
+    tr.sharey(ev)
     ev.set_ylabel("episode return")
     ev.legend(fontsize=8)
     fig.tight_layout()
