@@ -34,3 +34,19 @@ def test_bad_arms_or_keys_exit_2_before_any_run(tmp_path, capsys):
         assert ablate.main([f"out={tmp_path / 'ab'}", *bad]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "ab").exists()
+
+
+def test_every_arm_is_a_training_command_whose_overrides_take_effect():
+    from dreamer import train
+
+    for arm, overrides in ablate.ARMS.items():
+        cfg = train.parse([*overrides, "task=cartpole_swingup"])
+        for override in overrides:
+            key, _, value = override.partition("=")
+            *sections, name = key.split(".")
+            node = cfg
+            for section in sections:
+                node = getattr(node, section)
+            got = getattr(node, name)
+            expected = value == "true" if isinstance(got, bool) else type(got)(value)
+            assert got == expected, (arm, override, got)
