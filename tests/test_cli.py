@@ -1,4 +1,5 @@
 """The one command-line parser (``cli.parse``) on its own: types, sections, required keys, forwarding."""
+import json
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -61,3 +62,24 @@ def test_range_and_choice_checks():
         cli.at_least(Settings(steps=1), 2, ("steps",))
     with pytest.raises(cli.UserError, match="unknown color 'red'; valid: blue, green"):
         cli.one_of("color", "red", ("blue", "green"))
+
+
+def test_report_prints_one_json_line_and_answers_with_the_exit_status(capsys):
+    assert cli.report(lambda: {"runs": 2, "failed": []}) == 0
+    assert json.loads(capsys.readouterr().out) == {"runs": 2, "failed": []}
+    assert cli.report(lambda: {"runs": 2, "failed": ["a-s0"]}) == 1  # the report still printed
+    assert json.loads(capsys.readouterr().out)["failed"] == ["a-s0"]
+
+    def mistaken():
+        raise cli.UserError("give logdir=<run directory>")
+
+    def disk_full():
+        raise OSError("no space left")
+
+    assert cli.report(mistaken) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == "error: give logdir=<run directory>\n"
+    assert cli.report(disk_full, errors=(OSError,)) == 2
+    assert capsys.readouterr().err == "error: no space left\n"
+    with pytest.raises(OSError):  # anything else is a bug, and keeps its traceback
+        cli.report(disk_full)
