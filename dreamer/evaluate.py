@@ -87,8 +87,8 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     path = next((p for p in (Path(logdir) / checkpoint.CHECKPOINT, Path(logdir) / checkpoint.WEIGHTS)
                  if p.is_file()), None)
     if path is None:
-        raise UserError(f"no {checkpoint.CHECKPOINT} or {checkpoint.WEIGHTS} in {logdir}; "
-                        "train first with python -m dreamer.train, or export a run with dreamer.export")
+        raise UserError(f"no checkpoint in {logdir} (expected {checkpoint.CHECKPOINT}, or the "
+                        f"{checkpoint.WEIGHTS} of dreamer.export); train first with python -m dreamer.train")
     ckpt = checkpoint.load(path)
     cfg = ckpt["config"]
     configure(cfg.threads)

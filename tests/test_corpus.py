@@ -3,7 +3,7 @@ names the valid choices — no traceback, no half-written run folder, existing r
 import pytest
 import torch
 
-from dreamer import ablate, evaluate, pretrain_encoder, report, sweep, train
+from dreamer import ablate, evaluate, export, pretrain_encoder, report, sweep, train
 from envs import audit
 
 from test_train import TINY
@@ -73,6 +73,12 @@ CASES = [
     ("train truncated replay chunk", train, ["logdir={run}", "steps=160"],
      "is unreadable (", _truncate_chunk),
     ("evaluate no checkpoint", evaluate, ["logdir={root}/nothing"], "no checkpoint in", None),
+    ("export no checkpoint", export, ["logdir={root}/nothing", "out={root}/weights"], "no checkpoint in",
+     None),
+    ("export corrupt checkpoint", export, ["logdir={run}", "out={root}/weights"], "is corrupt or unreadable",
+     lambda run: (run / "checkpoint.pt").write_bytes(b"garbage")),
+    ("export into a file", export, ["logdir={run}", "out={root}/afile"], "cannot create", None),
+    ("export without out", export, ["logdir={run}"], "give out=<folder>", None),
     ("evaluate zero episodes", evaluate, ["logdir={run}", "episodes=0"],
      "episodes must be >= 1, got 0", None),
     ("evaluate bad values flag", evaluate, ["logdir={run}", "values=maybe"],
