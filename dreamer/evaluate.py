@@ -30,7 +30,6 @@ the received one says the dynamics promise the policy what the environment does 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 from pathlib import Path
@@ -44,6 +43,7 @@ from cli import UserError
 from . import checkpoint
 from .config import EvaluateConfig
 from .rssm import State
+from .runs import encoder_sha
 from .runtime import configure, resolve_device
 from .session import Session
 
@@ -95,7 +95,7 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     session = Session(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
     agent = session.agent
     agent.load_state_dict(ckpt["agent"])
-    encoder = encoder_check(session, ckpt.get("encoder_sha") or _run_encoder_sha(Path(logdir)))
+    encoder = encoder_check(session, ckpt.get("encoder_sha") or encoder_sha(Path(logdir)))
     feats, rewards = [[] for _ in range(episodes)], [[] for _ in range(episodes)]  # s_t and r_{t+1}
 
     def record(episode, state, reward):
@@ -118,14 +118,6 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         report.update(head_calibration(agent, feats, rewards, cfg.model.gamma, seed, session.device))
         report["imagination"] = imagination_check(agent, feats, rewards, cfg.model.horizon, explore, seed)
     return report
-
-
-def _run_encoder_sha(logdir: Path) -> str | None:
-    config = logdir / "config.json"
-    try:
-        return json.loads(config.read_text()).get("encoder_sha") if config.is_file() else None
-    except json.JSONDecodeError:
-        return None
 
 
 def encoder_check(session: Session, expected: str | None) -> dict | None:

@@ -15,7 +15,6 @@ encoder does not match, and its returns are those of the agent on a slightly dif
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from cli import UserError
 
 from . import checkpoint
 from .config import ExportConfig
+from .runs import encoder_sha
 from .storage import StorageError, atomic_write
 
 
@@ -37,10 +37,9 @@ def export(logdir: str, out: str) -> dict:
         raise UserError(f"no checkpoint in {logdir} (expected {source}); "
                         "train first with python -m dreamer.train")
     ckpt = checkpoint.load(source)
-    config = run / "config.json"
-    encoder_sha = json.loads(config.read_text()).get("encoder_sha") if config.is_file() else None
+    sha = encoder_sha(run)
     state = {"format": checkpoint.FORMAT, "config": dataclasses.asdict(ckpt["config"]),
-             "counters": dict(ckpt["counters"]), "agent": ckpt["agent"], "encoder_sha": encoder_sha}
+             "counters": dict(ckpt["counters"]), "agent": ckpt["agent"], "encoder_sha": sha}
     target = Path(out) / checkpoint.WEIGHTS
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -48,7 +47,7 @@ def export(logdir: str, out: str) -> dict:
         raise StorageError(f"cannot create {target.parent} ({e.strerror})") from None
     atomic_write(target, lambda f: torch.save(state, f))
     return {"weights": str(target), "bytes": target.stat().st_size,
-            "env_steps": ckpt["counters"]["env_steps"], "encoder_sha": encoder_sha}
+            "env_steps": ckpt["counters"]["env_steps"], "encoder_sha": sha}
 
 
 def main(argv: list[str]) -> int:

@@ -24,3 +24,12 @@ def read_sittings(logdir: Path) -> list[dict]:
     """The starts and resumes of a run (``sittings.jsonl``: time, env steps, code commit, machine)."""
     path = logdir / "sittings.jsonl"
     return read_jsonl(path) if path.is_file() else []
+
+
+def encoder_sha(logdir: Path) -> str | None:
+    """The digest of the frozen encoder the run trained on (``config.json``), if it recorded one."""
+    config = logdir / "config.json"
+    try:
+        return json.loads(config.read_text()).get("encoder_sha") if config.is_file() else None
+    except json.JSONDecodeError:
+        return None
