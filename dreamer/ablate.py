@@ -44,6 +44,10 @@ ARMS: dict[str, list[str]] = {
     # 1406 updates of 50k env steps at ratio 64; online targets leave only the fit, which the rate speeds
     "critic_fast": ["model.critic_target=online", "model.slowreg=1.0", "model.repval=0.3",
                     "model.slow_critic=0.98", "model.critic_lr=2.4e-4"],
+    # the two leaders at 40k together: backprop's gradient runs through the critic's values, so it
+    # should gain most from a critic that keeps up
+    "backprop_critic_fast": ["model.actor_grad=backprop", "model.critic_target=online", "model.slowreg=1.0",
+                             "model.repval=0.3", "model.slow_critic=0.98", "model.critic_lr=2.4e-4"],
     "model_lr": ["model.model_lr=1e-4"],  # the paper code's world-model rate (table 2 says 1e-3)
     "gru_heads": ["model.gru_norm=true", "model.gru_update_bias=-1.0", "model.head_layers=2"],
     # the frozen encoder pretrained on scenes drawn across the state space instead of random-policy frames

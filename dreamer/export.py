@@ -41,11 +41,16 @@ def export(logdir: str, out: str) -> dict:
     state = {"format": checkpoint.FORMAT, "config": dataclasses.asdict(ckpt["config"]),
              "counters": dict(ckpt["counters"]), "agent": ckpt["agent"], "encoder_sha": sha}
     target = Path(out) / checkpoint.WEIGHTS
+    created = [d for d in (target.parent, *target.parent.parents) if not d.exists()]
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
+        atomic_write(target, lambda f: torch.save(state, f))
+    except (OSError, StorageError) as e:
+        for d in created:  # deepest first: a failed export leaves no folders it made
+            d.rmdir()
+        if isinstance(e, StorageError):
+            raise
         raise StorageError(f"cannot create {target.parent} ({e.strerror})") from None
-    atomic_write(target, lambda f: torch.save(state, f))
     return {"weights": str(target), "bytes": target.stat().st_size,
             "env_steps": ckpt["counters"]["env_steps"], "encoder_sha": sha}
 

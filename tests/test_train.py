@@ -1,4 +1,5 @@
 """``python -m dreamer.train`` end to end: smoke runs, resume, bad input, evaluation."""
+import errno
 import json
 import re
 from pathlib import Path
@@ -322,7 +323,7 @@ def test_checkpoints_of_the_previous_format_load_and_newer_ones_are_refused(tmp_
     assert len(err) == 1 and f"has format {checkpoint.FORMAT + 1}, newer than this code reads" in err[0]
 
 
-def test_an_exported_agent_evaluates_as_its_run(tmp_path, capsys):
+def test_an_exported_agent_evaluates_as_its_run(tmp_path, capsys, monkeypatch):
     """``dreamer.export`` keeps the agent and drops what only a resume needs; the export evaluates to
     the run's returns, and the report says whether the encoder built for it is the run's."""
     from dreamer import export
@@ -345,3 +346,10 @@ def test_an_exported_agent_evaluates_as_its_run(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out.strip().splitlines()[-1])["encoder"]["matches_run"] is False
     assert "is not the run's" in captured.err
+
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    assert export.main([f"logdir={run}", f"out={tmp_path / 'new' / 'deeper'}"]) == 2
+    assert "no space" in capsys.readouterr().err.lower() and not (tmp_path / "new").exists()
