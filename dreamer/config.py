@@ -94,7 +94,9 @@ class ModelConfig:
     cnn_depth: int = 32
     # SwAV agents (app. B; values of DreamerPro's code for DMC): prototypes, their dimension (per
     # fibre), softmax temperature, Sinkhorn-Knopp ε and iterations, the momentum copy's step, the
-    # updates before the prototypes learn, the views' largest shift in pixels
+    # updates before the prototypes learn, the views' largest shift in pixels, and the scale of its
+    # norm term (‖fibre‖ − 1)² — 0 in its standard-DMC runs (``norm_off``) and the paper's code, 1
+    # in its natural-background runs
     swav_prototypes: int = 2500
     swav_dim: int = 32
     swav_temperature: float = 0.1
@@ -103,6 +105,7 @@ class ModelConfig:
     swav_momentum: float = 0.05
     swav_freeze: int = 10_000
     swav_shift: int = 3
+    swav_norm: float = 0.0
 
     def __post_init__(self):
         for name, valid in (("critic_target", CRITIC_TARGETS), ("actor_grad", ACTOR_GRADS)):

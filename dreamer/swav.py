@@ -93,10 +93,11 @@ class SwAVPrediction(ObservationModel):
     reads. The loss takes two views of each sequence, shifted by random offsets, projects their x
     and the latent feature s_t to ρ_r^P and scores them against the prototypes per fibre: L_swav
     predicts each view's Sinkhorn-Knopp assignments from the other's scores, L_temp both from the
-    latent's (eqs. 11–12); DreamerPro's norm term keeps every fibre of the projections near unit
-    length. The targets come from a momentum copy of the encoder and its projection (updated by
-    :meth:`after_update`), and the prototypes learn only after ``swav_freeze`` updates (both as
-    DreamerPro). Vectors are predicted with a squared error, as in :class:`EmbeddingPrediction`.
+    latent's (eqs. 11–12); DreamerPro's norm term (``swav_norm``, off by default as in its DMC runs)
+    keeps every fibre of the projections near unit length. The targets come from a momentum copy
+    of the encoder and its projection (updated by :meth:`after_update`), and the prototypes learn
+    only after ``swav_freeze`` updates (both as DreamerPro). Vectors are predicted with a squared
+    error, as in :class:`EmbeddingPrediction`.
     """
 
     def __init__(self, spaces, image_shape: tuple[int, int, int], cfg):
@@ -163,10 +164,10 @@ class SwAVPrediction(ObservationModel):
         x1, x2 = embed[..., :self.image_dim], self._x(self.encoder, batch["view2"])
         p1, p2, py = self.obs_proj(x1), self.obs_proj(x2), self.feat_proj(feat)
         lp1, lp2, lpy = (self.prototypes.log_probs(p) for p in (p1, p2, py))
-        norms = [fibres(p, self.order).norm(dim=-1) for p in (p1, p2, py)]
-        norm = sum((n - 1).pow(2).mean(-1) for n in norms)
-        # L_swav + L_temp + DreamerPro's norm term
-        loss = swapped_loss(lp1, lp2, w1, w2) + swapped_loss(lpy, lpy, w1, w2) + norm
+        loss = swapped_loss(lp1, lp2, w1, w2) + swapped_loss(lpy, lpy, w1, w2)  # L_swav + L_temp
+        if self.cfg.swav_norm:
+            norms = [fibres(p, self.order).norm(dim=-1) for p in (p1, p2, py)]
+            loss = loss + self.cfg.swav_norm * sum((n - 1).pow(2).mean(-1) for n in norms)
         if self.vectors:
             target = embed[..., self.image_dim:].float()
             loss = loss + (self.vector_head(feat).float() - target).pow(2).sum(-1)

@@ -32,8 +32,9 @@ EMBED_FIELDS = 3
 SIZES = dict(units=24, deter=16, stoch=8, reward_bins=15, horizon=5, cnn_depth=4)
 SMALL = ModelConfig(**SIZES)
 # the SwAV agents at the test sizes, the prototypes learning from the first update, views unshifted
-# (the loss is then a function of the batch alone; a drawn shift is equivariant in distribution only)
-SWAV = SMALL.replace(swav_prototypes=16, swav_dim=4, swav_freeze=0, swav_shift=0)
+# (the loss is then a function of the batch alone; a drawn shift is equivariant in distribution only),
+# with the norm term on so that the invariance tests cover it
+SWAV = SMALL.replace(swav_prototypes=16, swav_dim=4, swav_freeze=0, swav_shift=0, swav_norm=1.0)
 
 
 def small(cfg: ModelConfig) -> ModelConfig:
