@@ -1,4 +1,4 @@
-"""DeepMind Control Suite tasks from pixels, each with its domain's symmetry (paper §5.1, issue 3).
+"""DeepMind Control Suite tasks from pixels, each with its domain's symmetry (paper §5.1).
 
 >>> import envs.dmc as dmc
 >>> env = dmc.make("cartpole_swingup")                                          # doctest: +SKIP

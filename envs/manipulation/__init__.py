@@ -1,4 +1,4 @@
-"""Robot manipulation from a top-down depth camera with C_4 symmetry, built on pybullet (paper §5.2, issue 4).
+"""Robot manipulation from a top-down depth camera with C_4 symmetry, built on pybullet (paper §5.2).
 
 >>> import envs.manipulation as manipulation
 >>> env = manipulation.make("block_pulling")                                    # doctest: +SKIP
