@@ -10,9 +10,11 @@ run unchanged (the task, ``steps``, ``train_ratio`` …) and is checked before a
 tabulates what the runs have.
 
 Writes ``<out>/ablation.md`` and ``ablation.csv``: per arm and seed the env steps reached, the
-evaluation return (policy mode) at the last evaluation, and the mean training-episode return over
-the last 10k env steps (what DreamerV3 reports), with the mean over seeds; and ``ablation.png``,
-the curves. Each table names the commit, the dates and the machines of its runs.
+evaluation return (policy mode) at the last evaluation, the mean training-episode return over
+the last 10k env steps (what DreamerV3 reports) and over every episode after the prefill (the area
+under the learning curve: how fast an arm learns, less at the mercy of where one run stood at the
+end), with the means over seeds; and ``ablation.png``, the curves. Each table names the commit,
+the dates and the machines of its runs.
 """
 from __future__ import annotations
 
@@ -76,19 +78,22 @@ def commands(cfg: AblateConfig, options: dict, forwarded: list[str]) -> dict[tup
 
 
 def outcome(logdir: Path) -> dict | None:
-    """A run's figures: env steps reached, last evaluation, training return over the last 10k steps."""
+    """A run's figures: env steps reached, last evaluation, training return over the last 10k steps
+    and over every episode that ended after the prefill."""
     try:
         config, rows = read_metrics(logdir)
     except UserError:
         return None
     reached = max((r["env_steps"] for r in rows), default=0)
     evals = [r for r in rows if "eval/return" in r]
-    train = [r["train/return"] for r in rows if "train/return" in r and r["env_steps"] > reached - LAST]
+    episodes = [(r["env_steps"], r["train/return"]) for r in rows if "train/return" in r]
+    train = [ret for steps, ret in episodes if steps > reached - LAST]
+    learning = [ret for steps, ret in episodes if steps > config.get("prefill", 0)]
     sittings = read_sittings(logdir)
     return {"env_steps": reached, "eval_return": evals[-1]["eval/return"] if evals else None,
             "eval_at": evals[-1]["env_steps"] if evals else None,
             "train_return_last_10k": sum(train) / len(train) if train else None,
-            "episodes_last_10k": len(train),
+            "episodes_last_10k": len(train), "train_return_mean": _mean(learning),
             "code": sorted({s.get("code") or "?" for s in sittings}),
             "machine": sorted({s["machine"] for s in sittings}),
             "started": sittings[0]["started"] if sittings else None, "config": config, "rows": rows}
@@ -122,25 +127,31 @@ def tabulate(options: dict) -> dict:
         f"{any_run['action_repeat']}, {any_run['eval_episodes']} evaluation episodes every "
         f"{any_run['eval_every']} "
         f"env steps. Eval: the policy's mode at the last evaluation; train: the mean return of the training "
-        f"episodes (exploring policy) over the last {LAST} env steps reached, as DreamerV3 reports.",
+        f"episodes (exploring policy) over the last {LAST} env steps reached, as DreamerV3 reports, and "
+        f"over every episode after the prefill (the area under the learning curve, up to the steps "
+        f"reached).",
         "",
-        "| arm | overrides | seed | env steps | eval return | train return (last 10k) |",
-        "|---|---|---|---|---|---|",
+        "| arm | overrides | seed | env steps | eval return | train return (last 10k) | train return "
+        "(after prefill) |",
+        "|---|---|---|---|---|---|---|",
     ]
     rows = []
     for arm in options["arms"]:
         per_seed = [(seed, results[arm, seed]) for seed in options["seeds"]]
         for seed, r in per_seed:
             if r is None:
-                lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | not started | | |")
+                lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | not started | | | |")
                 continue
             lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | {r['env_steps']} | "
-                         f"{_fmt(r['eval_return'])} | {_fmt(r['train_return_last_10k'])} |")
-            rows.append([arm, seed, r["env_steps"], r["eval_return"], r["train_return_last_10k"]])
+                         f"{_fmt(r['eval_return'])} | {_fmt(r['train_return_last_10k'])} | "
+                         f"{_fmt(r['train_return_mean'])} |")
+            rows.append([arm, seed, r["env_steps"], r["eval_return"], r["train_return_last_10k"],
+                         r["train_return_mean"]])
         got = [r for _, r in per_seed if r is not None]
         lines.append(f"| **{arm}** | mean of {len(got)} | | | "
                      f"**{_fmt(_mean(r['eval_return'] for r in got))}** | "
-                     f"**{_fmt(_mean(r['train_return_last_10k'] for r in got))}** |")
+                     f"**{_fmt(_mean(r['train_return_last_10k'] for r in got))}** | "
+                     f"**{_fmt(_mean(r['train_return_mean'] for r in got))}** |")
     lines += ["", "Runs (commit, first start, machine, encoder):", ""]
     for (arm, seed), r in done.items():
         source = r["config"].get("encoder_source", "trained end to end")
@@ -151,10 +162,10 @@ def tabulate(options: dict) -> dict:
     (out / "ablation.md").write_text("\n".join(lines) + "\n")
     with open(out / "ablation.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["arm", "seed", "env_steps", "eval_return", "train_return_last_10k"])
+        w.writerow(["arm", "seed", "env_steps", "eval_return", "train_return_last_10k", "train_return_mean"])
         w.writerows(rows)
     _plot(options, results, out / "ablation.png")
-    keys = ("env_steps", "eval_return", "train_return_last_10k")
+    keys = ("env_steps", "eval_return", "train_return_last_10k", "train_return_mean")
     return {f"{arm}-s{seed}": None if r is None else {k: r[k] for k in keys}
             for (arm, seed), r in results.items()}
 

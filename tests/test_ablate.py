@@ -50,3 +50,19 @@ def test_every_arm_is_a_training_command_whose_overrides_take_effect():
             got = getattr(node, name)
             expected = value == "true" if isinstance(got, bool) else type(got)(value)
             assert got == expected, (arm, override, got)
+
+
+def test_a_runs_figures_on_hand_made_metrics(tmp_path):
+    """The last-10k window and the after-prefill mean of the training returns, by hand: episodes end
+    at 2k (prefill), 6k, 12k, 16k and 20k env steps with returns 5, 10, 20, 30 and 40."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"prefill": 5000}))
+    rows = [{"env_steps": s, "train/return": r} for s, r in [(2000, 5), (6000, 10), (12000, 20),
+                                                               (16000, 30), (20000, 40)]]
+    rows.insert(3, {"env_steps": 15000, "eval/return": 7.0})
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    got = ablate.outcome(run)
+    assert got["env_steps"] == 20000 and got["eval_return"] == 7.0 and got["eval_at"] == 15000
+    assert got["train_return_last_10k"] == (20 + 30 + 40) / 3 and got["episodes_last_10k"] == 3
+    assert got["train_return_mean"] == (10 + 20 + 30 + 40) / 4
