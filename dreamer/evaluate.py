@@ -1,7 +1,7 @@
 """Evaluation of a trained run:
 
     python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]
-        [values=true] [explore=true]
+        [values=true] [explore=true] [threads=N]
 
 the trained agent of a run directory (or of a folder that :mod:`dreamer.export` wrote), E episodes
 with the policy's mode, returns printed as JSON; ``video=eval.gif`` also writes the first episode as
@@ -83,7 +83,7 @@ def calibration(values: list[np.ndarray], predicted_rewards: list[np.ndarray], r
 
 
 def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None,
-             values: bool = False, explore: bool = False) -> dict:
+             values: bool = False, explore: bool = False, threads: int | None = None) -> dict:
     path = next((p for p in (Path(logdir) / checkpoint.CHECKPOINT, Path(logdir) / checkpoint.WEIGHTS)
                  if p.is_file()), None)
     if path is None:
@@ -91,7 +91,7 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
                         f"{checkpoint.WEIGHTS} of dreamer.export); train first with python -m dreamer.train")
     ckpt = checkpoint.load(path)
     cfg = ckpt["config"]
-    configure(cfg.threads)
+    configure(cfg.threads if threads is None else threads)
     session = Session(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
     agent = session.agent
     agent.load_state_dict(ckpt["agent"])
@@ -180,7 +180,7 @@ def head_calibration(agent, feats: list[list], rewards: list[list], gamma: float
 def main(argv: list[str]) -> int:
     def run() -> dict:
         cfg = cli.parse(argv, EvaluateConfig, required={"logdir": "<run directory>"})
-        cli.at_least(cfg, 1, ("episodes",))
+        cli.at_least(cfg, 1, ("episodes", "threads"))
         cli.at_least(cfg, 0, ("seed",))
         return evaluate(**dataclasses.asdict(cfg))
 

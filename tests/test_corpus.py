@@ -81,6 +81,7 @@ CASES = [
     ("export without out", export, ["logdir={run}"], "give out=<folder>", None),
     ("evaluate zero episodes", evaluate, ["logdir={run}", "episodes=0"],
      "episodes must be >= 1, got 0", None),
+    ("evaluate zero threads", evaluate, ["logdir={run}", "threads=0"], "threads must be >= 1, got 0", None),
     ("evaluate bad values flag", evaluate, ["logdir={run}", "values=maybe"],
      "values must be true or false", None),
     ("evaluate unknown key", evaluate, ["logdir={run}", "episode=3"],

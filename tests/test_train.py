@@ -346,6 +346,11 @@ def test_an_exported_agent_evaluates_as_its_run(tmp_path, capsys, monkeypatch):
     captured = capsys.readouterr()
     assert json.loads(captured.out.strip().splitlines()[-1])["encoder"]["matches_run"] is False
     assert "is not the run's" in captured.err
+    threads = []  # the run's own setting (threads=1), unless evaluate is told otherwise
+    monkeypatch.setattr(evaluate, "configure", lambda n: threads.append(n))
+    for extra in ([], ["threads=3"]):
+        assert evaluate.main([f"logdir={out}", "episodes=1", *extra]) == 0
+    assert threads == [1, 3]
 
     def full_disk(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
