@@ -1,10 +1,12 @@
 """Cost of one update on this machine, per group and precision, and the parameter counts of table 1.
 
-    python benchmarks/dreamer_speed.py [--peer-python VENV/bin/python]
+    python benchmarks/dreamer_speed.py [--recipe NAME] [--peer-python VENV/bin/python]
         # writes benchmarks/results/dreamer_speed.md
 
 Batch 16 × 64 of cached embeddings (512 regular fields, as the frame-averaged ResNet-18 gives),
-default sizes (table 2), one world-model update and one actor-critic update with imagination of
+default sizes (table 2) and the settings of ``--recipe`` (default: the one ``dreamer.train``
+starts from; ``paper_table2``'s REINFORCE actor needs no backward pass through imagination, the
+backprop actor does), one world-model update and one actor-critic update with imagination of
 15 steps from all 1024 posterior states, in float32 and in bfloat16 (autocast). Compared:
 EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manipulation),
 Dreamer+ (C_1 at equal parameter count, the paper's ablation) and the equivariant SwAV agent on D_1
@@ -27,6 +29,7 @@ from pathlib import Path
 import torch
 
 from dreamer import AGENTS, Agent
+from dreamer.config import RECIPES, TrainConfig, recipe
 from dreamer.provenance import code_version
 from dreamer.resnet import ResNet18
 from envs.symmetry import Symmetry
@@ -127,14 +130,19 @@ def label(dtype: torch.dtype) -> str:
 
 
 def main() -> int:
-    args = arguments(__doc__, "dreamer_speed", rounds=5, extra=lambda p: p.add_argument(
-        "--peer-python", help="the python of a venv with sheeprl (benchmarks/peers.py)"))
+    def extra(parser):
+        parser.add_argument("--peer-python", help="the python of a venv with sheeprl (benchmarks/peers.py)")
+        parser.add_argument("--recipe", default=TrainConfig.recipe, choices=list(RECIPES))
+
+    args = arguments(__doc__, "dreamer_speed", rounds=5, extra=extra)
+    cfg = recipe(args.recipe)
     rates = {dtype: gemm_rate(dtype) for dtype in PRECISIONS}
     rows = {}
     for dtype in PRECISIONS:
         for name, kind, symmetry in CONTENDERS:
             torch.manual_seed(0)
-            agent = Agent(kind, symmetry, rho_embed=resnet_embedding(kind, symmetry), compute_dtype=dtype)
+            agent = Agent(kind, symmetry, cfg, rho_embed=resnet_embedding(kind, symmetry),
+                          compute_dtype=dtype)
             batch = batch_for(agent)
             wm, ac = time_updates(agent, batch, args.rounds)
             rows[name, dtype] = (wm, ac, update_flops(agent, batch))
@@ -145,7 +153,7 @@ def main() -> int:
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
         f"Code: {code_version()}. Command: `python benchmarks/dreamer_speed.py {' '.join(sys.argv[1:])}` "
-        "(medians; batch 16 × 64, imagination 15 steps from 1024 states; "
+        f"(medians; recipe {args.recipe}; batch 16 × 64, imagination 15 steps from 1024 states; "
         "glibc keeps freed memory, as in training).",
         "",
         "Dense-product rate at 16384 × 724 × 724: " + ", ".join(

@@ -3,13 +3,14 @@
     python benchmarks/train_profile.py [--task cartpole_swingup] [--steps 1000]
         # writes benchmarks/results/train_profile.md
 
-Runs ``dreamer.train`` in this process with its defaults (the task's encoder, precision auto,
-ratio 512, batch 16 × 64) for a short prefill and ``--steps`` environment steps after it, one
-evaluation of 5 episodes at the end, and attributes the time of each call to the innermost of:
-updates (``Agent.train_step``), acting (the policy's posterior and action), encoding observations
-(the frozen frame-averaged encoder), environment steps and resets (physics and rendering), replay
-(add, sample, chunk writes), logging, checkpoints and the evaluation; what no wrapper covers is
-"loop". Building the run (encoder, agent) comes before the loop and is reported apart.
+Runs ``dreamer.train`` in this process with its defaults (the task's encoder, its default recipe,
+batch 16 × 64) at DreamerV3's ratio 512 for a short prefill and ``--steps``
+environment steps after it, one evaluation of 5 episodes at the end, and attributes the time of each
+call to the innermost of: updates (``Agent.train_step``), acting (the policy's posterior and
+action), encoding observations (the frozen frame-averaged encoder), environment steps and resets
+(physics and rendering), replay (add, sample, chunk writes), logging, checkpoints and the
+evaluation; what no wrapper covers is "loop". Building the run (encoder, agent) comes before the
+loop and is reported apart.
 
 The shares for a full run follow from the per-step costs measured here with the default schedule
 (evaluation of 5 episodes every 10k env steps, a checkpoint every 10k, logs every 1k).
@@ -38,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
 
 PREFILL = 500  # env steps of random actions before the first update (the default is 5000)
+RATIO = 512  # DreamerV3's DMC train ratio, where the speed targets are set
 
 
 class Attribution:
@@ -119,7 +121,8 @@ def main() -> int:
             start = time.perf_counter()
             result = train.Trainer(train.parse([
                 f"task={args.task}", f"steps={PREFILL + args.steps}", f"prefill={PREFILL}",
-                "eval_every=100000000", "checkpoint_every=100000000", "log_every=1000", "progress=false",
+                f"train_ratio={RATIO}", "eval_every=100000000", "checkpoint_every=100000000",
+                "log_every=1000", "progress=false",
                 f"logdir={logdir}/run", *([f"precision={args.precision}"] if args.precision else [])])).run()
             wall = time.perf_counter() - start
             sitting = json.loads(Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1])
@@ -140,7 +143,7 @@ def report(args, prof: Attribution, result: dict, wall: float, sitting: dict) ->
     repeat = result["env_steps"] / max(agent_steps, 1)
     per_update = prof.time["update"] / max(updates, 1)
     full = {
-        "update": per_update * (env_steps - 5000) / repeat * 512 / (16 * 64),
+        "update": per_update * (env_steps - 5000) / repeat * RATIO / (16 * 64),
         "act": prof.time["act"] / max(prof.calls["act"], 1) * (env_steps - 5000) / repeat,
         "encode (training steps)": prof.time["encode"] / agent_steps * env_steps / repeat,
         "env (training steps)": prof.time["env"] / agent_steps * env_steps / repeat,
@@ -158,7 +161,7 @@ def report(args, prof: Attribution, result: dict, wall: float, sitting: dict) ->
         f"{sitting['precision']}; code {code_version()}. "
         f"Command: `python benchmarks/train_profile.py --task {args.task} "
         f"--steps {args.steps}{f' --precision {args.precision}' if args.precision else ''}` "
-        f"({PREFILL} env steps of prefill, then {args.steps} at train ratio 512: "
+        f"({PREFILL} env steps of prefill, then {args.steps} at train ratio {RATIO}: "
         f"{updates} updates, {agent_steps} agent steps, one evaluation of 5 episodes).",
         "",
         "| measured in this run | seconds | calls | per call |",
@@ -167,8 +170,8 @@ def report(args, prof: Attribution, result: dict, wall: float, sitting: dict) ->
            if prof.calls[k] else f"| {k} | {v:.1f} | | |")
           for k, v in sorted(prof.time.items())],
         "",
-        f"Projected onto a full run at the defaults (100k env steps, 5k prefill, ratio 512: "
-        f"{(env_steps - 5000) / repeat * 512 / 1024:.0f} updates):",
+        f"Projected onto a full run (100k env steps, 5k prefill, ratio {RATIO}: "
+        f"{(env_steps - 5000) / repeat * RATIO / 1024:.0f} updates):",
         "",
         "| part | hours | share |",
         "|---|---|---|",

@@ -2,10 +2,11 @@
 
     python -m dreamer.ablate arms=defaults,critic seeds=0,1 out=results/ablation [train key=value …]
 
-Each arm is a set of ``dreamer.train`` overrides (:data:`ARMS`); every (arm, seed) is one ordinary
-training run in ``<out>/runs/<arm>-s<seed>``, so rerunning the same command resumes interrupted
-runs (a finished one resumes at its end and stops at once). Every other ``key=value`` goes to every
-run unchanged (the task, ``steps``, ``train_ratio`` …) and is checked before any run starts.
+Each arm is a set of ``dreamer.train`` overrides (:data:`ARMS`) of the paper's table 2
+(``recipe=paper_table2``, where the A/B started, whatever the default recipe is); every (arm, seed)
+is one ordinary training run in ``<out>/runs/<arm>-s<seed>``, so rerunning the same command resumes
+interrupted runs (a finished one resumes at its end and stops at once). Every other ``key=value``
+goes to every run unchanged (the task, ``steps``, ``train_ratio`` …) and is checked before any run starts.
 ``parallel`` runs that many at once, splitting the CPU threads between them. ``run=false`` only
 tabulates what the runs have.
 
@@ -31,7 +32,7 @@ from .launch import listed, run_all, train_args
 from .provenance import code_version, machine
 from .runs import read_metrics, read_sittings
 
-# The arms of the learning A/B, as changes to the defaults.
+# The arms of the learning A/B, as changes to the paper's table 2 ("defaults": the defaults it began from).
 ARMS: dict[str, list[str]] = {
     "defaults": [],
     # DreamerV3's critic: online targets, slowreg towards a 0.02-rate EMA copy, and the 2024 repval
@@ -57,6 +58,7 @@ ARMS: dict[str, list[str]] = {
     "paper_code": ["recipe=paper_code"],
     "dreamerv3_2024": ["recipe=dreamerv3_2024"],
 }
+BASE = "paper_table2"  # the recipe every arm changes
 LAST = 10_000  # env steps over which the training-episode return is averaged
 
 
@@ -72,8 +74,8 @@ def parse(argv: list[str]) -> tuple[AblateConfig, dict, list[str]]:
 def commands(cfg: AblateConfig, options: dict, forwarded: list[str]) -> dict[tuple[str, int], list[str]]:
     """The ``dreamer.train`` arguments of every (arm, seed)."""
     folder = options["out"] / "runs"
-    return {(arm, seed): train_args(ARMS[arm], forwarded, cfg, seed, folder / f"{arm}-s{seed}",
-                                    by="the ablation")
+    return {(arm, seed): train_args([f"recipe={BASE}", *ARMS[arm]], forwarded, cfg, seed,
+                                    folder / f"{arm}-s{seed}", by="the ablation")
             for arm in options["arms"] for seed in options["seeds"]}
 
 

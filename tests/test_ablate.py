@@ -1,7 +1,9 @@
 """``python -m dreamer.ablate``: arms × seeds as ordinary training runs, resumable, and their table."""
+import dataclasses
 import json
 
-from dreamer import ablate
+from dreamer import ModelConfig, ablate
+from dreamer.config import RECIPES
 
 from test_train import TINY
 
@@ -16,6 +18,10 @@ def test_two_arms_train_resume_and_tabulate(tmp_path, capsys):
     assert all(r["env_steps"] == 160 and r["eval_return"] is not None for r in result["runs"].values())
     config = json.loads((out / "runs" / "paper_code-s0" / "config.json").read_text())
     assert config["recipe"] == "paper_code" and config["model"]["actor_grad"] == "backprop"
+    base = json.loads((out / "runs" / "defaults-s0" / "config.json").read_text())  # the paper's table 2
+    table2 = dataclasses.asdict(ModelConfig())
+    assert base["recipe"] == "paper_table2"
+    assert all(base["model"][k] == table2[k] for k in RECIPES["dreamerv3_2024"])
     assert config["threads"] == 1 and config["encoder_source"].startswith("random")
     table = (out / "ablation.md").read_text()
     assert "| **paper_code** | mean of 1 |" in table and (out / "ablation.csv").is_file()
@@ -40,7 +46,7 @@ def test_every_arm_is_a_training_command_whose_overrides_take_effect():
     from dreamer import train
 
     for arm, overrides in ablate.ARMS.items():
-        cfg = train.parse([*overrides, "task=cartpole_swingup"])
+        cfg = train.parse([f"recipe={ablate.BASE}", *overrides, "task=cartpole_swingup"])
         for override in overrides:
             key, _, value = override.partition("=")
             *sections, name = key.split(".")
