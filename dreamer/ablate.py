@@ -51,6 +51,12 @@ ARMS: dict[str, list[str]] = {
     # should gain most from a critic that keeps up
     "backprop_critic_fast": ["model.actor_grad=backprop", "model.critic_target=online", "model.slowreg=1.0",
                              "model.repval=0.3", "model.slow_critic=0.98", "model.critic_lr=2.4e-4"],
+    # that, with 10 × η: the pathwise gradient of E[A(μ + σε)] pulls σ down by ~σ|A''| against the
+    # entropy's η/σ, so σ settles near √(η/|A''|); both of its seeds fell from σ ≈ 0.8 to the 0.1 floor
+    # as its values grew, and 10 × η holds σ ≈ 0.3 at the curvature that put it there
+    "backprop_critic_fast_entropy": ["model.actor_grad=backprop", "model.critic_target=online",
+                                     "model.slowreg=1.0", "model.repval=0.3", "model.slow_critic=0.98",
+                                     "model.critic_lr=2.4e-4", "model.entropy=3e-3"],
     "model_lr": ["model.model_lr=1e-4"],  # the paper code's world-model rate (table 2 says 1e-3)
     "gru_heads": ["model.gru_norm=true", "model.gru_update_bias=-1.0", "model.head_layers=2"],
     # the frozen encoder pretrained on scenes drawn across the state space instead of random-policy frames

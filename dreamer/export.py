@@ -14,6 +14,7 @@ encoder does not match, and its returns are those of the agent on a slightly dif
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import sys
 from pathlib import Path
@@ -45,9 +46,10 @@ def export(logdir: str, out: str) -> dict:
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(target, lambda f: torch.save(state, f))
-    except (OSError, StorageError) as e:
+    except OSError as e:  # StorageError included
         for d in created:  # deepest first: a failed export leaves no folders it made
-            d.rmdir()
+            with contextlib.suppress(OSError):  # the write's error is the one to report
+                d.rmdir()
         if isinstance(e, StorageError):
             raise
         raise StorageError(f"cannot create {target.parent} ({e.strerror})") from None

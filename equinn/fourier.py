@@ -11,7 +11,8 @@ and an output irrep of type ψ is extra columns of ψ's product. So the map cost
 (or 4) multiply-adds per field pair instead of |G|² — 1/|G| of the dense product for the
 one-dimensional irreps of C_2, D_1, D_2 — plus the transforms u = Q x of the input fields and
 y = Qᵀ v of the output fields (small products, memory-bound). Whether that pays depends on the
-machine, the precision and the batch: :mod:`equinn.block_product` measures it.
+machine, the precision and the batch: :func:`takes_fourier` measures it once per layer shape, batch
+and precision, cached on disk.
 
 Both forms compute the same map; in floating point they differ by rounding (tests/test_linear.py
 compares them to 1e-12 in float64, gradients included).

@@ -358,3 +358,10 @@ def test_an_exported_agent_evaluates_as_its_run(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(torch, "save", full_disk)
     assert export.main([f"logdir={run}", f"out={tmp_path / 'new' / 'deeper'}"]) == 2
     assert "no space" in capsys.readouterr().err.lower() and not (tmp_path / "new").exists()
+
+    def busy(self):
+        raise OSError(errno.ENOTEMPTY, "Directory not empty")
+
+    monkeypatch.setattr(Path, "rmdir", busy)  # a folder it cannot remove: the write's error is still the line
+    assert export.main([f"logdir={run}", f"out={tmp_path / 'other'}"]) == 2
+    assert "no space" in capsys.readouterr().err.lower()
