@@ -52,7 +52,7 @@ ARMS: dict[str, list[str]] = {
     "backprop_critic_fast": ["model.actor_grad=backprop", "model.critic_target=online", "model.slowreg=1.0",
                              "model.repval=0.3", "model.slow_critic=0.98", "model.critic_lr=2.4e-4"],
     # that, with 10 × η: the pathwise gradient of E[A(μ + σε)] pulls σ down by ~σ|A''| against the
-    # entropy's η/σ, so σ settles near √(η/|A''|); both of its seeds fell from σ ≈ 0.8 to the 0.1 floor
+    # entropy's η/σ, so σ settles near √(η/|A''|); both of its seeds fell from σ ≈ 0.8–1.0 to the 0.1 floor
     # as its values grew, and 10 × η holds σ ≈ 0.3 at the curvature that put it there
     "backprop_critic_fast_entropy": ["model.actor_grad=backprop", "model.critic_target=online",
                                      "model.slowreg=1.0", "model.repval=0.3", "model.slow_critic=0.98",
