@@ -3,7 +3,8 @@
     python benchmarks/chaos.py [--kills 20] [--seed 0]     # writes benchmarks/results/chaos.md
 
 Half of the kills land at a random moment, half the instant a checkpoint or replay chunk is being
-written (the process is killed as soon as its temporary file appears). After every kill:
+written (the process is stopped as soon as its temporary file appears and killed while the file is
+still there). After every kill:
 - the checkpoint loads, and the step counter of the resumed run starts from it;
 - ``metrics.jsonl`` up to the checkpoint holds every logged step once and in order (a resume drops
   what was logged after its checkpoint, so the steps the kill lost are logged once, anew);
@@ -112,14 +113,22 @@ def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS,
         proc = _start(logdir, out, steps)
         started, deadline = (time.monotonic(),
                              time.monotonic() + (60 if during_write else rng.uniform(*window)))
-        while time.monotonic() < deadline and proc.poll() is None:
+        writing = None
+        while not writing and time.monotonic() < deadline and proc.poll() is None:
             if during_write and _writing(logdir, since):
-                break
+                # Frozen, the process cannot finish the write between this look and the kill: a
+                # temporary file seen now is one the kill interrupts.
+                proc.send_signal(signal.SIGSTOP)
+                writing = _writing(logdir, since)
+                if not writing:
+                    proc.send_signal(signal.SIGCONT)
+                continue
             time.sleep(0.002 if during_write else 0.05)
         if proc.poll() is not None:
             raise RuntimeError(f"the run ended before kill {i + 1} (exit {proc.returncode}); "
                                f"see {workdir / 'train.log'}")
-        writing = _writing(logdir, since)
+        proc.send_signal(signal.SIGSTOP)
+        writing = writing or _writing(logdir, since)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         metrics = logdir / "metrics.jsonl"
