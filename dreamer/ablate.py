@@ -14,8 +14,8 @@ Writes ``<out>/ablation.md`` and ``ablation.csv``: per arm and seed the env step
 evaluation return (policy mode) at the last evaluation, the mean training-episode return over
 the last 10k env steps (what DreamerV3 reports) and over every episode after the prefill (the area
 under the learning curve: how fast an arm learns, less at the mercy of where one run stood at the
-end), with the means over seeds; and ``ablation.png``, the curves. Each table names the commit,
-the dates and the machines of its runs.
+end), with the means over seeds; what the rule that ends the A/B (:func:`decide`) makes of them;
+and ``ablation.png``, the curves. Each table names the commit, the dates and the machines of its runs.
 """
 from __future__ import annotations
 
@@ -66,6 +66,9 @@ ARMS: dict[str, list[str]] = {
 }
 BASE = "paper_table2"  # the recipe every arm changes
 LAST = 10_000  # env steps over which the training-episode return is averaged
+# The rule that decides the A/B, fixed before its last arms ran (results/README.md): no seed of the
+# new default may fall below FLOOR, and arms within TIE of it are indistinguishable at a few seeds.
+FLOOR, TIE = 100.0, 10.0
 
 
 def parse(argv: list[str]) -> tuple[AblateConfig, dict, list[str]]:
@@ -105,6 +108,52 @@ def outcome(logdir: Path) -> dict | None:
             "code": sorted({s.get("code") or "?" for s in sittings}),
             "machine": sorted({s["machine"] for s in sittings}),
             "started": sittings[0]["started"] if sittings else None, "config": config, "rows": rows}
+
+
+def _finished(runs: list[dict | None]) -> bool:
+    return all(r is not None and r["env_steps"] >= r["config"].get("steps", float("inf")) for r in runs)
+
+
+def decide(results: dict, arms: list[str], seeds: list[int]) -> dict:
+    """The rule that ends the A/B. Once every (arm, seed) has reached its planned env steps, the new
+    default is the arm with the highest seed-mean training return over the last 10k env steps among
+    the arms with no seed below FLOOR — if it beats ``defaults`` by that measure (otherwise the
+    default stays); the arms within TIE of it are named beside it. Before that, the same ranking over
+    the finished arms, as the leader so far."""
+    finished = {arm: runs for arm in arms if _finished(runs := [results[arm, s] for s in seeds])}
+    means = {arm: _mean(r["train_return_last_10k"] for r in runs) for arm, runs in finished.items()}
+    eligible = {arm: means[arm] for arm, runs in finished.items()
+                if all((r["train_return_last_10k"] or 0) >= FLOOR for r in runs)}
+    leader = max(eligible, key=eligible.get, default=None)
+    ties = [a for a in sorted(eligible, key=eligible.get, reverse=True)
+            if a != leader and eligible[leader] - eligible[a] <= TIE]
+    waiting = [arm for arm in arms if arm not in finished]
+    beats = leader is not None and eligible[leader] > means.get("defaults", float("-inf"))
+    decided = not waiting and "defaults" in arms
+    return {"decided": decided, "default": (leader if beats else "defaults") if decided else None,
+            "leader": leader, "indistinguishable": ties, "waiting": waiting, "means": means,
+            "below_floor": [a for a in finished if a not in eligible]}
+
+
+def _rule_lines(rule: dict) -> list[str]:
+    means, waiting = rule["means"], ", ".join(rule["waiting"])
+    ties = ", ".join(f"`{a}` {means[a]:.1f}" for a in rule["indistinguishable"]) or "none"
+    lines = ["", f"The rule that ends the A/B: once every arm has every seed at its planned env steps, the "
+                 f"new default is the arm with the highest seed-mean training return over the last {LAST} "
+                 f"env steps among the arms with no seed below {FLOOR:g}, if it beats `defaults`; arms "
+                 f"within {TIE:g} of it are indistinguishable at these seeds.", ""]
+    if rule["decided"] and rule["default"] == "defaults":
+        lines.append("**Decided: `defaults`** — no eligible arm beats it; the default stays.")
+    elif rule["decided"]:
+        winner = rule["default"]
+        lines.append(f"**Decided: `{winner}`** ({means[winner]:.1f}); within {TIE:g}: {ties}.")
+    elif rule["leader"]:
+        lines.append(f"Not decided yet: waiting on {waiting}. Leader among the finished "
+                     f"arms: `{rule['leader']}` {means[rule['leader']]:.1f} (within {TIE:g}: {ties}).")
+    else:
+        lines.append(f"Not decided yet: waiting on {waiting}; no finished arm is eligible.")
+    lines.append(f"Finished arms with a seed below {FLOOR:g}: {', '.join(rule['below_floor']) or 'none'}.")
+    return lines
 
 
 def _mean(values):
@@ -160,6 +209,8 @@ def tabulate(options: dict) -> dict:
                      f"**{_fmt(_mean(r['eval_return'] for r in got))}** | "
                      f"**{_fmt(_mean(r['train_return_last_10k'] for r in got))}** | "
                      f"**{_fmt(_mean(r['train_return_mean'] for r in got))}** |")
+    rule = decide(results, options["arms"], options["seeds"])
+    lines += _rule_lines(rule)
     lines += ["", "Runs (commit, first start, machine, encoder):", ""]
     for (arm, seed), r in done.items():
         source = r["config"].get("encoder_source", "trained end to end")
@@ -175,7 +226,8 @@ def tabulate(options: dict) -> dict:
     _plot(options, results, out / "ablation.png")
     keys = ("env_steps", "eval_return", "train_return_last_10k", "train_return_mean")
     return {f"{arm}-s{seed}": None if r is None else {k: r[k] for k in keys}
-            for (arm, seed), r in results.items()}
+            for (arm, seed), r in results.items()}, {k: rule[k] for k in ("decided", "default", "leader",
+                                                                          "indistinguishable", "waiting")}
 
 
 def _plot(options: dict, results: dict, path: Path) -> None:
@@ -221,7 +273,8 @@ def main(argv: list[str]) -> int:
         cfg, options, forwarded = parse(argv)
         codes = run_all(commands(cfg, options, forwarded), cfg, options["out"],
                         log=lambda m: print(m, file=sys.stderr))
-        return {"runs": tabulate(options), "failed": [f"{a}-s{s}" for (a, s), c in codes.items() if c != 0]}
+        runs, rule = tabulate(options)
+        return {"runs": runs, "rule": rule, "failed": [f"{a}-s{s}" for (a, s), c in codes.items() if c != 0]}
 
     return cli.report(run)
 

@@ -72,3 +72,34 @@ def test_a_runs_figures_on_hand_made_metrics(tmp_path):
     assert got["env_steps"] == 20000 and got["eval_return"] == 7.0 and got["eval_at"] == 15000
     assert got["train_return_last_10k"] == (20 + 30 + 40) / 3 and got["episodes_last_10k"] == 3
     assert got["train_return_mean"] == (10 + 20 + 30 + 40) / 4
+
+
+def _runs(returns: dict, steps=None) -> dict:
+    """Hand-made run figures: {arm: (seed 0's return, seed 1's)}; ``steps`` {(arm, seed): reached}
+    for the runs that have not reached the planned 50k."""
+    steps = steps or {}
+    return {(arm, seed): {"env_steps": steps.get((arm, seed), 50_000), "train_return_last_10k": ret,
+                          "config": {"steps": 50_000}}
+            for arm, rets in returns.items() for seed, ret in enumerate(rets)}
+
+
+def test_the_rule_that_ends_the_ab_by_hand():
+    """Means: defaults 88, a 180 (seeds 175, 185), b 175 (a seed at 99: below the floor), c 172,
+    d 169.5: a wins, c is within 10 of it, d (10.5 away) is not, b is out."""
+    returns = {"defaults": (175, 1), "a": (175, 185), "b": (251, 99), "c": (170, 174), "d": (169, 170)}
+    arms, seeds = list(returns), [0, 1]
+    rule = ablate.decide(_runs(returns), arms, seeds)
+    assert rule["decided"] and rule["default"] == "a" and rule["leader"] == "a"
+    assert rule["indistinguishable"] == ["c"] and rule["below_floor"] == ["defaults", "b"]
+    assert rule["means"]["d"] == 169.5 and rule["waiting"] == []
+    # a seed short of its planned steps: the rule waits, and ranks the finished arms meanwhile
+    rule = ablate.decide(_runs(returns, steps={("a", 1): 48_000}), arms, seeds)
+    assert not rule["decided"] and rule["default"] is None and rule["waiting"] == ["a"]
+    assert rule["leader"] == "c" and rule["indistinguishable"] == ["d"]
+    assert ablate.decide({**_runs(returns), ("a", 1): None}, arms, seeds)["waiting"] == ["a"]
+    # no eligible arm above the defaults' mean: the default stays, even where the defaults are ineligible
+    rule = ablate.decide(_runs({"defaults": (175, 1), "e": (100, 60), "f": (80, 120)}),
+                         ["defaults", "e", "f"], seeds)
+    assert rule["decided"] and rule["default"] == "defaults" and rule["leader"] is None
+    rule = ablate.decide(_runs({"defaults": (120, 130), "g": (110, 120)}), ["defaults", "g"], seeds)
+    assert rule["default"] == rule["leader"] == "defaults" and rule["indistinguishable"] == ["g"]
