@@ -2,8 +2,8 @@
 
     python benchmarks/chaos.py [--kills 20] [--seed 0]     # writes benchmarks/results/chaos.md
 
-Half of the kills land at a random moment, half the instant a checkpoint or replay chunk is being
-written (the process is stopped as soon as its temporary file appears and killed while the file is
+Half of the kills land at a random moment, half inside a write, of a checkpoint and of a replay chunk
+in turn (the process is stopped as soon as that temporary file appears and killed while the file is
 still there). After every kill:
 - the checkpoint loads, and the step counter of the resumed run starts from it;
 - ``metrics.jsonl`` up to the checkpoint holds every logged step once and in order (a resume drops
@@ -35,6 +35,7 @@ from common import machine, write_report  # noqa: E402 - needs the sys.path entr
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS, INTERVAL, CAPACITY = 16000, 160, 300
+WRITES = ("checkpoint", "replay chunk")  # the writes the write-time kills land in, in turn
 SETTINGS = ("task=cartpole_swingup prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 "
             f"eval_every=100000 eval_episodes=0 checkpoint_every={INTERVAL} log_every=40 capacity={CAPACITY} "
             "threads=1 "
@@ -48,18 +49,19 @@ def _start(logdir: Path, log, steps: int) -> subprocess.Popen:
         stdout=log, stderr=log, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
 
 
-def _writing(logdir: Path, since: float) -> str | None:
-    """What this sitting is writing, if a temporary file of it exists: "checkpoint", "replay chunk" or
-    the file's name (a log rewrite); an earlier kill's leftover, older than ``since``, does not count."""
+def _writing(logdir: Path, since: float) -> set[str]:
+    """What this sitting is writing, by its temporary files: "checkpoint", "replay chunk" or the file's
+    name (a log rewrite); an earlier kill's leftover, older than ``since``, does not count."""
+    kinds = set()
     for tmp in [*logdir.glob("*.tmp"), *(logdir / "replay").glob("*.tmp")]:
         try:
             if tmp.stat().st_mtime >= since:
                 name = tmp.name.removesuffix(".tmp")
-                return "checkpoint" if name == "checkpoint.pt" else \
-                    "replay chunk" if tmp.parent.name == "replay" else name
+                kinds.add("checkpoint" if name == "checkpoint.pt" else
+                          "replay chunk" if tmp.parent.name == "replay" else name)
         except FileNotFoundError:  # renamed into place meanwhile
             pass
-    return None
+    return kinds
 
 
 def check(logdir: Path, furthest: int) -> dict:
@@ -108,27 +110,27 @@ def run(workdir: Path, kills: int, seed: int, log=print, steps: int = STEPS,
     out = open(workdir / "train.log", "a")
     results = []
     for i in range(kills):
-        during_write = i % 2 == 1
+        target = WRITES[i // 2 % len(WRITES)] if i % 2 == 1 else None
         since = time.time()
         proc = _start(logdir, out, steps)
         started, deadline = (time.monotonic(),
-                             time.monotonic() + (60 if during_write else rng.uniform(*window)))
-        writing = None
-        while not writing and time.monotonic() < deadline and proc.poll() is None:
-            if during_write and _writing(logdir, since):
+                             time.monotonic() + (60 if target else rng.uniform(*window)))
+        caught = False
+        while not caught and time.monotonic() < deadline and proc.poll() is None:
+            if target in _writing(logdir, since):
                 # Frozen, the process cannot finish the write between this look and the kill: a
                 # temporary file seen now is one the kill interrupts.
                 proc.send_signal(signal.SIGSTOP)
-                writing = _writing(logdir, since)
-                if not writing:
+                caught = target in _writing(logdir, since)
+                if not caught:
                     proc.send_signal(signal.SIGCONT)
                 continue
-            time.sleep(0.002 if during_write else 0.05)
+            time.sleep(0.002 if target else 0.05)
         if proc.poll() is not None:
             raise RuntimeError(f"the run ended before kill {i + 1} (exit {proc.returncode}); "
                                f"see {workdir / 'train.log'}")
         proc.send_signal(signal.SIGSTOP)
-        writing = writing or _writing(logdir, since)
+        writing = ", ".join(sorted(_writing(logdir, since)))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         metrics = logdir / "metrics.jsonl"
