@@ -165,7 +165,8 @@ def _fmt(x):
     return "–" if x is None else f"{x:.1f}"
 
 
-def tabulate(options: dict) -> dict:
+def tabulate(options: dict) -> tuple[dict, dict]:
+    """Writes the table, the rule's verdict and the curves; returns each run's figures and the verdict."""
     out = options["out"]
     results = {(arm, seed): outcome(out / "runs" / f"{arm}-s{seed}")
                for arm in options["arms"] for seed in options["seeds"]}
