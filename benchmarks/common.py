@@ -14,21 +14,39 @@ def write_report(text: str, path: Path) -> None:
     path.write_text(text)
 
 
+BF16_NOT_TIMED = (
+    "bfloat16 is not timed: this CPU has no native bf16 matrix product (neither `amx_bf16` nor "
+    "`avx512_bf16`), so `precision=auto` trains in float32 here, and bf16 would run emulated (a D_1 "
+    "hidden layer forward+backward in emulated bf16 took 14–44× its float32 time on a 2-core AMD EPYC, "
+    "2026-12-17). `--bf16 always` times it anyway."
+)
+
+
+def precision_lines(args: argparse.Namespace) -> list[str]:
+    """The report's paragraph saying why bfloat16 was not timed, where it was not."""
+    return [] if len(args.precisions) > 1 else [BF16_NOT_TIMED, ""]
+
+
 def arguments(doc: str, report: str, rounds: int, extra=None) -> argparse.Namespace:
-    """The options every speed script takes (--rounds, --threads, --out) and those ``extra(parser)``
-    adds, applied as training applies them (``dreamer.runtime.configure``: torch threads, glibc
-    keeping freed memory), and seed 0."""
+    """The options every speed script takes (--rounds, --threads, --out, --bf16) and those
+    ``extra(parser)`` adds, applied as training applies them (``dreamer.runtime.configure``: torch
+    threads, glibc keeping freed memory), and seed 0. ``args.precisions``: float32, and bfloat16
+    where the CPU multiplies natively in it (``--bf16 native``, the default) or always."""
     import torch
 
-    from dreamer.runtime import configure
+    from dreamer.runtime import configure, native_bfloat16
 
     parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=rounds)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / f"{report}.md")
+    parser.add_argument("--bf16", choices=["native", "always"], default="native",
+                        help="time bfloat16 where the CPU multiplies natively in it (default) or always")
     if extra is not None:
         extra(parser)
     args = parser.parse_args()
+    bf16 = args.bf16 == "always" or native_bfloat16(torch.device("cpu"))
+    args.precisions = (torch.float32, torch.bfloat16) if bf16 else (torch.float32,)
     configure(args.threads)
     torch.manual_seed(0)
     return args

@@ -34,8 +34,8 @@ from dreamer.rssm import State
 from dreamer.runtime import autocast
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, write_report  # noqa: E402 - needs the sys.path entry above
-from dreamer_speed import CARTPOLE, PRECISIONS, batch_for, label, resnet_embedding  # noqa: E402
+from common import arguments, machine, precision_lines, write_report  # noqa: E402 - needs the sys.path entry above
+from dreamer_speed import CARTPOLE, batch_for, label, resnet_embedding  # noqa: E402
 
 
 def plain(module: nn.Module) -> nn.Module:
@@ -91,7 +91,7 @@ def main() -> int:
     args = arguments(__doc__, "compile_probe", rounds=5)
     os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="inductor-")
     rows = []
-    for dtype in PRECISIONS:
+    for dtype in args.precisions:
         torch.manual_seed(0)
         agent = Agent("equidreamer", CARTPOLE, recipe("paper_table2"),
                       rho_embed=resnet_embedding("equidreamer", CARTPOLE), compute_dtype=dtype)
@@ -115,6 +115,7 @@ def main() -> int:
         f"Code: {code_version()}. Command: `python benchmarks/compile_probe.py {' '.join(sys.argv[1:])}` "
         "(medians; D_1 cartpole sizes, recipe paper_table2).",
         "",
+        *precision_lines(args),
         "| loop | precision | eager | compiled | speed-up | compile time (both loops) |",
         "|---|---|---|---|---|---|",
         *rows,

@@ -37,12 +37,11 @@ from equinn.fourier import block_product_choices
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, machine, precision_lines, write_report  # noqa: E402 - needs the sys.path entry above
 
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
 MANIPULATION = Symmetry(C(4), C(4).trivial + C(4).standard + C(4).trivial * 2, {"image": C(4).trivial})
-PRECISIONS = (torch.float32, torch.bfloat16)
 CONTENDERS = [  # (name, agent kind, symmetry)
     ("Dreamer+ (C_1, equal parameters)", "dreamer_plus", CARTPOLE),
     ("EquiDreamer, D_1 (cartpole)", "equidreamer", CARTPOLE),
@@ -110,12 +109,12 @@ def resnet_embedding(kind: str, symmetry):
 PEER = "SheepRL DreamerV3 (S, 64² pixels; peer)"
 
 
-def peer_updates(python: str, rounds: int, threads: int) -> dict:
+def peer_updates(python: str, rounds: int, threads: int, precisions) -> dict:
     """SheepRL's update per precision, from ``benchmarks/peers.py`` run by ``python`` (its venv)."""
     # glibc keeps freed memory there too, as ``dreamer.runtime.configure`` makes it here
     env = {**os.environ, "MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(2**31 - 1)}
     results = {}
-    for dtype in PRECISIONS:
+    for dtype in precisions:
         command = [python, str(Path(__file__).parent / "peers.py"), "--precision", label(dtype),
                    "--rounds", str(rounds), "--threads", str(threads)]
         done = subprocess.run(command, capture_output=True, text=True, env=env)
@@ -136,9 +135,9 @@ def main() -> int:
 
     args = arguments(__doc__, "dreamer_speed", rounds=5, extra=extra)
     cfg = recipe(args.recipe)
-    rates = {dtype: gemm_rate(dtype) for dtype in PRECISIONS}
+    rates = {dtype: gemm_rate(dtype) for dtype in args.precisions}
     rows = {}
-    for dtype in PRECISIONS:
+    for dtype in args.precisions:
         for name, kind, symmetry in CONTENDERS:
             torch.manual_seed(0)
             agent = Agent(kind, symmetry, cfg, rho_embed=resnet_embedding(kind, symmetry),
@@ -146,7 +145,9 @@ def main() -> int:
             batch = batch_for(agent)
             wm, ac = time_updates(agent, batch, args.rounds)
             rows[name, dtype] = (wm, ac, update_flops(agent, batch))
-    peer = peer_updates(args.peer_python, args.rounds, args.threads) if args.peer_python else None
+    peer = None
+    if args.peer_python:
+        peer = peer_updates(args.peer_python, args.rounds, args.threads, args.precisions)
 
     lines = [
         f"# EquiDreamer update cost — {datetime.date.today().isoformat()}",
@@ -156,6 +157,7 @@ def main() -> int:
         f"(medians; recipe {args.recipe}; batch 16 × 64, imagination 15 steps from 1024 states; "
         "glibc keeps freed memory, as in training).",
         "",
+        *precision_lines(args),
         "Dense-product rate at 16384 × 724 × 724: " + ", ".join(
             f"{label(d)} {r / 1e9:.0f} GFLOP/s" for d, r in rates.items()) + ".",
         "",
@@ -163,7 +165,7 @@ def main() -> int:
         "/ Dreamer+ |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for dtype in PRECISIONS:
+    for dtype in args.precisions:
         base = sum(rows[CONTENDERS[0][0], dtype][:2])
         for name, _, _ in CONTENDERS:
             wm, ac, flops = rows[name, dtype]
@@ -185,7 +187,7 @@ def main() -> int:
         "implementation of the same update runs faster than that here. / Dreamer+: total against Dreamer+'s "
         "in the same precision.",
         "",
-        *(peer_note(peer[PRECISIONS[0]]) if peer else []),
+        *(peer_note(peer[torch.float32]) if peer else []),
         f"Layers that took the Fourier-basis product (`equinn.fourier`, measured here): "
         f"{'; '.join(fourier) if fourier else 'none — the dense product measured faster for every layer'}.",
         "",

@@ -20,7 +20,7 @@ from equinn import EquivariantGRUCell, EquivariantLinear, expand_once
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, write_report  # noqa: E402
+from common import arguments, machine, precision_lines, write_report  # noqa: E402
 
 
 def paired(a, b, rounds: int, warmup: int = 3):
@@ -129,7 +129,7 @@ def main():
     gru_e, gru_p = bench_gru(max(10, args.rounds // 3))
     warm, cold = bench_construction(args.rounds)
     fourier = {
-        dtype: bench_fourier(max(3, args.rounds // 12), dtype) for dtype in (torch.float32, torch.bfloat16)
+        dtype: bench_fourier(max(3, args.rounds // 12), dtype) for dtype in args.precisions
     }
     rows = [
         ("EquivariantLinear D_4, 64 regular fields (512→512), batch 1024, forward+backward",
@@ -144,7 +144,7 @@ def main():
         f"# equinn speed — {datetime.date.today().isoformat()}",
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Command: `python benchmarks/equinn_speed.py --rounds {args.rounds}`.",
+        f"Command: `python benchmarks/equinn_speed.py {' '.join(sys.argv[1:])}`.",
         "",
         "| layer | equivariant | plain torch | ratio | target |",
         "|---|---|---|---|---|",
@@ -156,6 +156,7 @@ def main():
         "product (`equinn.fourier`) against the dense one of the same layer, both forced (`auto` takes "
         "the Fourier one only where its own timing finds it ≥ 5 % faster):",
         "",
+        *precision_lines(args),
         "| layer | precision | Fourier basis | dense | ratio |",
         "|---|---|---|---|---|",
         *[

@@ -176,9 +176,12 @@ MEASURE_ROWS = 16384  # larger batches are decided by this size's measurement (b
 
 
 def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, device, backward: bool) -> bool:
-    """Time both products of this layer on random rows, alternating, median of 5; the Fourier one is
-    taken only where it is faster by 5 %. For training (``backward``) the time includes the backward
-    pass and computing the blocks from the dense weight, which a training forward does each time."""
+    """Time both products of this layer on random rows; the Fourier one is taken only where it is
+    faster by 5 % in two separate sets of timings (:func:`_fourier_faster`): a wrong Fourier choice
+    is kept for good and can cost 2× (on one CPU a single set of 5 pairs chose it for a layer whose
+    Fourier product then ran at twice the dense one's time), so one noisy set must not decide. For
+    training (``backward``) the time includes the backward pass and computing the blocks from the
+    dense weight, which a training forward does each time."""
     def timer(f):
         def run():
             if device.type == "cuda":
@@ -205,8 +208,23 @@ def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, de
             lambda: product.apply(x, [b.to(dtype) for b in product.blocks(w)] if backward else cached, None)
         )
         dense(), fourier()  # warm-up
-        times = [(dense(), fourier()) for _ in range(5)]
-    return statistics.median(t[1] for t in times) < 0.95 * statistics.median(t[0] for t in times)
+        return _fourier_faster(dense, fourier)
+
+
+def _fourier_faster(dense, fourier, pairs: int = 5) -> bool:
+    """Whether the Fourier product's median time is below 95 % of the dense one's in each of two
+    separate sets of ``pairs`` timings (each timer returns one time), pairs run in alternating order."""
+    def one_set() -> bool:
+        times = []
+        for i in range(pairs):
+            if i % 2:
+                f = fourier()
+                times.append((dense(), f))
+            else:
+                times.append((dense(), fourier()))
+        return statistics.median(t[1] for t in times) < 0.95 * statistics.median(t[0] for t in times)
+
+    return one_set() and one_set()
 
 
 class _Choices:

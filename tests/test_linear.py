@@ -306,3 +306,20 @@ def test_edits_through_data_are_seen_after_refresh():
         assert torch.equal(layer(x), y)  # stale, as documented
         refresh(layer)
         torch.testing.assert_close(layer(x), 2 * y)
+
+
+def test_the_fourier_product_must_win_twice_in_alternating_order():
+    """The choice ``auto`` keeps for good: one set of timings in which the dense product happened
+    to run slow does not decide, and each pair alternates which product runs first."""
+    import equinn.fourier as fourier
+
+    def timer(times, order, name):
+        times = iter(times)
+        return lambda: order.append(name) or next(times)
+
+    order = []
+    steady = fourier._fourier_faster(timer([2.0] * 10, order, "dense"), timer([1.0] * 10, order, "fourier"))
+    assert steady and order[:4] == ["dense", "fourier", "fourier", "dense"]
+    noisy_first_set = timer([2.0] * 5 + [1.0] * 5, [], "dense")
+    assert not fourier._fourier_faster(noisy_first_set, timer([1.5] * 10, [], "fourier"))
+    assert not fourier._fourier_faster(timer([1.0] * 10, [], "dense"), timer([0.96] * 10, [], "fourier"))
