@@ -78,60 +78,104 @@ class FourierProduct:
             index = lambda a: torch.as_tensor(a, device=like.device)  # noqa: E731
             self._cast[key] = (torch.tensor(self.q, dtype=like.dtype, device=like.device),
                                torch.tensor(self.q_in, dtype=like.dtype, device=like.device),
-                               index(self.field_rows), None if self.layout is None else index(self.layout))
+                               index(self.field_rows), None if self.layout is None else index(self.layout),
+                               [index(np.stack(comps)) if comps else None for _, _, comps in self.read])
         return self._cast[key]
 
     def blocks(self, weight: torch.Tensor) -> list[torch.Tensor]:
         """One matrix per irrep ψ read, (K_ψ, O_ψ), from the dense W (ρ_out.dim, ρ_in.dim)."""
-        q, q_in, field_rows, _ = self._constants(weight)
+        q, q_in, field_rows, _, comp_rows = self._constants(weight)
         w_u = (weight.view(-1, self.f_in, self.n) @ q_in.T)  # (out, F_in, u): the input side transformed
         if self.f_out:  # both sides transformed: (F_out, p, F_in, u)
             w_reg = torch.einsum("pa,oaiu->opiu", q, w_u[field_rows].view(self.f_out, self.n, self.f_in, -1))
         out = []
-        for b, us, comps in self.read:
+        for (b, us, _), rows in zip(self.read, comp_rows):  # rows: (J, d), the irreps of type ψ read
             m, p = b.copies, b.start
+            parts = []
             if b.complex_type:  # B[(k, i), (k', o)]: ψ's full 2 × 2 blocks
-                parts = []
                 if self.f_out:
                     parts.append(w_reg[:, p:p + 2, :, us:us + 2].permute(3, 2, 1, 0))
-                parts += [w_u[rows, :, us:us + 2].permute(2, 1, 0)[..., None] for rows in comps]
+                if rows is not None:
+                    parts.append(w_u[rows][..., us:us + 2].permute(3, 2, 1, 0))
                 out.append(torch.cat(parts, -1).reshape(2 * self.f_in, -1))
             else:  # B[(c, i), (c', o)], the same for each of ψ's d coordinates (read at k = 0)
-                parts = []
                 if self.f_out:
                     parts.append(
                         w_reg[:, p:p + m, :, us:us + m].permute(3, 2, 1, 0).reshape(m * self.f_in, -1)
                     )
-                parts += [w_u[rows[0], :, us:us + m].T.reshape(-1, 1) for rows in comps]
+                if rows is not None:
+                    parts.append(w_u[rows[:, 0], :, us:us + m].permute(2, 1, 0).reshape(m * self.f_in, -1))
                 out.append(torch.cat(parts, -1))
         return out
 
     def apply(self, x: torch.Tensor, blocks: list[torch.Tensor], bias: torch.Tensor | None) -> torch.Tensor:
-        q, q_in, _, layout = self._constants(x)
+        q, q_in, _, layout, _ = self._constants(x)
         rows = x.shape[:-1]
-        u = (x.reshape(-1, self.f_in, self.n) @ q_in.T).transpose(1, 2).contiguous()  # (N, u, F_in)
-        n_rows = u.shape[0]
-        fourier, irreps = [], []  # v's coordinates in Q's order; the irrep outputs
+        fields = x.reshape(-1, self.f_in, self.n)
+        n_rows = fields.shape[0]
+        elementwise = self.n <= ELEMENTWISE_ORDER and x.dtype in (torch.float32, torch.float64)
+        if elementwise:  # u_k = Σ_a Q[k, a] x_a on the coordinates' strided views
+            xs = fields.unbind(-1)  # (unbind's backward is one stack, no zero fill)
+            u_rows = [_combine(xs, row) for row in self.q_in]
+
+            def u(start: int, stop: int) -> torch.Tensor:  # (N, (stop − start)·F_in)
+                return u_rows[start] if stop - start == 1 else torch.cat(u_rows[start:stop], 1)
+        else:
+            u_all = (fields @ q_in.T).transpose(1, 2).contiguous()  # (N, u, F_in)
+
+            def u(start: int, stop: int) -> torch.Tensor:
+                return u_all[:, start:stop].reshape(n_rows, -1)
+        fourier, irreps = [], []  # v's coordinates in Q's order, (N, ·, F_out) each; the irrep outputs
         for (b, us, comps), block in zip(self.read, blocks):
             m = b.copies
+            # the irreps of type ψ are the last columns of ψ's product; each comes out as its d coordinates
             if b.complex_type:
-                v = (u[:, us:us + 2].reshape(n_rows, -1) @ block).view(n_rows, 2, -1)
+                v = (u(us, us + 2) @ block).view(n_rows, 2, -1)
                 fourier.append(v[:, :, : self.f_out])
-                irreps += [v[:, :, self.f_out + j] for j in range(len(comps))]
+                if comps:
+                    irreps.append(v[:, :, self.f_out:].transpose(1, 2).flatten(1))
             else:
-                vs = [u[:, us + k * m: us + (k + 1) * m].reshape(n_rows, -1) @ block for k in range(b.dim)]
+                vs = [u(us + k * m, us + (k + 1) * m) @ block for k in range(b.dim)]
                 fourier += [v[:, : m * self.f_out].view(n_rows, m, self.f_out) for v in vs]
-                irreps += [torch.stack([v[:, m * self.f_out + j] for v in vs], -1) for j in range(len(comps))]
+                if comps:
+                    irreps.append(vs[0][:, m * self.f_out:] if b.dim == 1 else
+                                  torch.stack([v[:, m * self.f_out:] for v in vs], -1).flatten(1))
         parts = []
         if self.f_out:  # y = Qᵀ v per field
-            v = torch.cat(fourier, 1) if len(fourier) > 1 else fourier[0]
-            parts.append((v.transpose(1, 2) @ q).reshape(n_rows, -1))
-        parts += [y if y.dim() == 2 else y[:, None] for y in irreps]
+            if elementwise:
+                vs = [row for v in fourier for row in v.unbind(1)]
+                parts.append(torch.stack([_combine(vs, column) for column in self.q.T], -1).flatten(1))
+            else:
+                v = torch.cat(fourier, 1) if len(fourier) > 1 else fourier[0]
+                parts.append((v.transpose(1, 2) @ q).reshape(n_rows, -1))
+        parts += irreps
         y = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
         if layout is not None:
             y = y[:, layout]
         y = y.reshape(*rows, y.shape[-1])
         return y if bias is None else y + bias
+
+
+# Up to this group order the transforms run as sums of the coordinates' views (|G|² elementwise
+# terms at most); above it as one small product per field, which is cheaper than |G|² passes. In
+# bf16 too, where each partial sum would round: the small product accumulates in float32 and rounds once.
+ELEMENTWISE_ORDER = 4
+
+
+def _combine(parts: list[torch.Tensor], coefficients: np.ndarray) -> torch.Tensor:
+    """Σ_i c_i parts[i], skipping zeros; where every nonzero c_i has the same magnitude (the signs of
+    C_2, D_1, D_2), a sum of ± parts scaled once."""
+    terms = [(float(c), p) for c, p in zip(coefficients, parts) if c != 0]
+    scale = abs(terms[0][0])
+    if all(abs(c) == scale for c, _ in terms):
+        total = terms[0][1] if terms[0][0] > 0 else -terms[0][1]
+        for c, p in terms[1:]:
+            total = total + p if c > 0 else total - p
+        return total * scale
+    total = terms[0][1] * terms[0][0]
+    for c, p in terms[1:]:
+        total = total + p * c
+    return total
 
 
 # -- when the Fourier product pays -----------------------------------------------------------------
