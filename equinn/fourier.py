@@ -10,7 +10,8 @@ fields to F_out regular fields and any irreps splits into one small product per 
 and an output irrep of type ψ is extra columns of ψ's product. So the map costs Σ_ψ d·m²
 (or 4) multiply-adds per field pair instead of |G|² — 1/|G| of the dense product for the
 one-dimensional irreps of C_2, D_1, D_2 — plus the transforms u = Q x of the input fields and
-y = Qᵀ v of the output fields (small products, memory-bound). Whether that pays depends on the
+y = Qᵀ v of the output fields (memory-bound: sums of the coordinates' strided views for groups of
+order ≤ 4 in float32 and float64, one small product per field otherwise). Whether that pays depends on the
 machine, the precision and the batch: :func:`takes_fourier` measures it once per layer shape, batch
 and precision, cached on disk.
 
