@@ -16,9 +16,10 @@ def write_report(text: str, path: Path) -> None:
 
 BF16_NOT_TIMED = (
     "bfloat16 is not timed: this CPU has no native bf16 matrix product (neither `amx_bf16` nor "
-    "`avx512_bf16`), so `precision=auto` trains in float32 here, and bf16 would run emulated (a D_1 "
-    "hidden layer forward+backward in emulated bf16 took 14–44× its float32 time on a 2-core AMD EPYC, "
-    "2026-12-17). `--bf16 always` times it anyway."
+    "`avx512_bf16`), so `precision=auto` trains in float32 here, and bf16 would run emulated (the "
+    "dense layers of an update, forward+backward, took 18–46× their float32 time in emulated bf16 on a "
+    "2-core AMD EPYC, 2026-12-17: `benchmarks/results/amd-epyc/equinn_speed-bf16.md`). `--bf16 always` "
+    "times it anyway."
 )
 
 
