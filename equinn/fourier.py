@@ -158,8 +158,9 @@ class FourierProduct:
 
 
 # Up to this group order the transforms run as sums of the coordinates' views (|G|² elementwise
-# terms at most); above it as one small product per field, which is cheaper than |G|² passes. In
-# bf16 too, where each partial sum would round: the small product accumulates in float32 and rounds once.
+# terms at most); above it as one small product per field, which is cheaper than |G|² passes. bf16
+# takes the small product at every order: it accumulates in float32 and rounds once, where each
+# partial sum of the views would round.
 ELEMENTWISE_ORDER = 4
 
 

@@ -1,4 +1,6 @@
 """Frame averaging of arbitrary CNNs (eq. 5) and the equivariant GRU over sequences (app. C)."""
+import copy
+
 import pytest
 import torch
 from hypothesis import given
@@ -56,16 +58,18 @@ def test_gru_equivariant_over_sequences(G, data, dtype, mode):
     norm, update_bias = False, 0.0
     if mode != "export":
         norm, update_bias = data.draw(st.booleans()), data.draw(st.sampled_from([0.0, -1.0]))
+    torch.manual_seed(data.draw(st.integers(0, 2**32 - 1)))  # a failing example replays as it failed
     cell = EquivariantGRUCell(rho_x, rho_h, norm=norm, update_bias=update_bias).to(dtype)
     with torch.no_grad():
         for p in cell.parameters():
             p.normal_()
     f = in_mode(cell, mode)
+    exact = copy.deepcopy(f).double()
     T, B = 6, 3
     xs = torch.randn(T, B, rho_x.dim, dtype=dtype)
     h0 = torch.randn(B, rho_h.dim, dtype=dtype)
 
-    def unroll(xs, h):
+    def unroll(xs, h, f=f):
         out = []
         with torch.no_grad(), expand_once(f):
             for x in xs:
@@ -73,10 +77,16 @@ def test_gru_equivariant_over_sequences(G, data, dtype, mode):
                 out.append(h)
         return torch.stack(out)
 
-    out = unroll(xs, h0)
+    def rounding(xs, h):
+        """equinn.testing's bound, for a whole sequence: the unroll's distance from a float64 copy's."""
+        return 0.0 if dtype == torch.float64 else \
+            (unroll(xs, h).double() - unroll(xs.double(), h.double(), exact)).norm().item()
+
+    out, own, inputs = unroll(xs, h0), rounding(xs, h0), torch.cat([xs.flatten(), h0.flatten()])
     for g in every_element(G, mode, dtype):
-        assert_close_equivariant(unroll(act(rho_x, g, xs), act(rho_h, g, h0)), act(rho_h, g, out),
-                                 torch.cat([xs.flatten(), h0.flatten()]), f"g={g}")
+        gxs, gh0 = act(rho_x, g, xs), act(rho_h, g, h0)
+        assert_close_equivariant(unroll(gxs, gh0), act(rho_h, g, out), inputs, f"g={g}",
+                                 own + rounding(gxs, gh0))
 
 
 def test_gru_export_and_gradients():
