@@ -15,7 +15,10 @@ settings.register_profile(
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
-torch.set_num_threads(min(2, torch.get_num_threads()))
+# pytest-xdist runs the tests in several processes (pyproject's addopts); each computes on its share
+# of the cores, since two processes with one OpenMP thread per core each spin-wait against each other.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+torch.set_num_threads(max(1, min(2, (os.cpu_count() or 1) // _WORKERS)))
 
 # The Fourier-basis product is chosen per machine by timing (equinn.fourier); the tests pin the
 # choice, so that every run takes the same path: dense unless a test asks for the Fourier one with
@@ -31,6 +34,22 @@ def block_product():
     previous = equinn.fourier.set_block_product("never")
     yield equinn.fourier.set_block_product
     equinn.fourier.set_block_product(previous)
+
+
+def pytest_sessionfinish(session):
+    """On an xdist worker: hand the worker's equivariance counts to the controller."""
+    from strategies import CHECKED
+
+    if hasattr(session.config, "workeroutput"):
+        session.config.workeroutput["checked"] = dict(CHECKED)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """On the xdist controller: add up the counts of a worker that finished."""
+    from strategies import CHECKED
+
+    CHECKED.update(getattr(node, "workeroutput", {}).get("checked", {}))
 
 
 def pytest_terminal_summary(terminalreporter):

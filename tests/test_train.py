@@ -10,10 +10,12 @@ import torch
 
 from dreamer import evaluate, provenance, train
 
+# The smallest run that exercises every part of the pipeline. ψ reads 32² frames (a quarter of the
+# convolutions at 64², which dominate evaluation episodes); tests/test_encoder.py checks ψ at 64².
 TINY = ("steps=160 prefill=64 batch=2 length=8 train_ratio=16 action_repeat=4 eval_every=100000 "
         "eval_episodes=1 checkpoint_every=80 log_every=40 threads=1 progress=false precision=float32 "
-        "model.units=16 model.deter=8 model.stoch=4 "
-        "model.horizon=3 model.reward_bins=11 model.cnn_depth=4 encoder.weights=random").split()
+        "model.units=16 model.deter=8 model.stoch=4 model.horizon=3 model.reward_bins=11 model.cnn_depth=4 "
+        "encoder.weights=random encoder.resolution=32").split()
 
 
 def _run(tmp_path, *extra):
