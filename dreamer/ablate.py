@@ -212,11 +212,14 @@ def tabulate(options: dict) -> tuple[dict, dict]:
                      f"**{_fmt(_mean(r['train_return_mean'] for r in got))}** |")
     rule = decide(results, options["arms"], options["seeds"])
     lines += _rule_lines(rule)
-    lines += ["", "Runs (commit, first start, machine, encoder):", ""]
+    # ψ's digest: an in-domain encoder pretrained on another CPU kind is another encoder (its float
+    # rounding differs), and the arms compared should share one
+    lines += ["", "Runs (commit, first start, machine, encoder and the digest of its weights):", ""]
     for (arm, seed), r in done.items():
         source = r["config"].get("encoder_source", "trained end to end")
+        digest = r["config"].get("encoder_sha")
         lines.append(f"- {arm}-s{seed}: {', '.join(r['code'])}; {r['started']}; {'; '.join(r['machine'])}; "
-                     f"encoder {source}")
+                     f"encoder {source}{f', ψ {digest}' if digest else ''}")
     lines.append(f"\nTabulated on {machine()}.")
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablation.md").write_text("\n".join(lines) + "\n")

@@ -59,6 +59,18 @@ class FourierProduct:
                 start += b.stop - b.start
         self.q = q
         self.q_in = np.concatenate([q[b.start:b.stop] for b, _, _ in self.read])
+        # For the elementwise transforms, row r of Q is fold[r] times a row of signs where its entries
+        # share one magnitude; fold moves into the blocks, so the transforms are sums without a scale.
+        self.fold = np.ones(self.n)
+        for b in blocks:
+            span = 2 if b.complex_type else b.copies  # the rows one block multiplies: ψ's first coordinate
+            magnitudes = [np.abs(q[r])[q[r] != 0] for r in range(b.start, b.stop)]
+            uniform = [np.allclose(m, m[0]) for m in magnitudes]
+            tops = np.array([m[0] for m in magnitudes]).reshape(-1, span)  # (ψ's coordinates, span)
+            if all(uniform) and np.allclose(tops, tops[0]):  # the same fold for each coordinate's block
+                self.fold[b.start:b.stop] = tops.reshape(-1)
+        self.signs = q / self.fold[:, None]
+        self.signs_in = np.concatenate([self.signs[b.start:b.stop] for b, _, _ in self.read])
         order = [self.field_rows] + [rows[k:k + 1] for b, _, comps in self.read for rows in comps
                                      for k in range(b.dim)]
         order = np.concatenate(order)
@@ -83,8 +95,13 @@ class FourierProduct:
                                [index(np.stack(comps)) if comps else None for _, _, comps in self.read])
         return self._cast[key]
 
-    def blocks(self, weight: torch.Tensor) -> list[torch.Tensor]:
-        """One matrix per irrep ψ read, (K_ψ, O_ψ), from the dense W (ρ_out.dim, ρ_in.dim)."""
+    def elementwise(self, dtype: torch.dtype) -> bool:
+        """Whether the transforms run as sums of coordinate views (:data:`ELEMENTWISE_ORDER`)."""
+        return self.n <= ELEMENTWISE_ORDER and dtype in (torch.float32, torch.float64)
+
+    def blocks(self, weight: torch.Tensor, folded: bool = False) -> list[torch.Tensor]:
+        """One matrix per irrep ψ read, (K_ψ, O_ψ), from the dense W (ρ_out.dim, ρ_in.dim); ``folded``:
+        with the transforms' scales (``fold``) moved in, for the elementwise transforms."""
         q, q_in, field_rows, _, comp_rows = self._constants(weight)
         w_u = (weight.view(-1, self.f_in, self.n) @ q_in.T)  # (out, F_in, u): the input side transformed
         if self.f_out:  # both sides transformed: (F_out, p, F_in, u)
@@ -107,17 +124,33 @@ class FourierProduct:
                 if rows is not None:
                     parts.append(w_u[rows[:, 0], :, us:us + m].permute(2, 1, 0).reshape(m * self.f_in, -1))
                 out.append(torch.cat(parts, -1))
+        if folded:
+            out = [block * scale for block, scale in zip(out, self._fold_scales(weight))]
         return out
+
+    def _fold_scales(self, like: torch.Tensor) -> list[torch.Tensor]:
+        """Per block, fold of each row's u coordinate times fold of each regular column's v coordinate."""
+        scales = []
+        for b, _, comps in self.read:
+            span = 2 if b.complex_type else b.copies
+            fold = self.fold[b.start:b.start + span]
+            irreps = len(comps)
+            if b.complex_type:  # columns (ψ coordinate, [regular fields, irreps])
+                columns = np.concatenate([np.r_[np.full(self.f_out, f), np.ones(irreps)] for f in fold])
+            else:  # columns [(copy, regular field), irreps]
+                columns = np.r_[np.repeat(fold, self.f_out), np.ones(irreps)]
+            scale = np.repeat(fold, self.f_in)[:, None] * columns[None, :]
+            scales.append(torch.tensor(scale, dtype=like.dtype, device=like.device))
+        return scales
 
     def apply(self, x: torch.Tensor, blocks: list[torch.Tensor], bias: torch.Tensor | None) -> torch.Tensor:
         q, q_in, _, layout, _ = self._constants(x)
         rows = x.shape[:-1]
         fields = x.reshape(-1, self.f_in, self.n)
         n_rows = fields.shape[0]
-        elementwise = self.n <= ELEMENTWISE_ORDER and x.dtype in (torch.float32, torch.float64)
-        if elementwise:  # u_k = Σ_a Q[k, a] x_a on the coordinates' strided views
-            xs = fields.unbind(-1)  # (unbind's backward is one stack, no zero fill)
-            u_rows = [_combine(xs, row) for row in self.q_in]
+        elementwise = self.elementwise(x.dtype)
+        if elementwise:  # u_k = Σ_a signs[k, a] x_a on the coordinates' strided views (blocks folded)
+            u_rows = _Analysis.apply(fields, self.signs_in)
 
             def u(start: int, stop: int) -> torch.Tensor:  # (N, (stop − start)·F_in)
                 return u_rows[start] if stop - start == 1 else torch.cat(u_rows[start:stop], 1)
@@ -145,7 +178,7 @@ class FourierProduct:
         if self.f_out:  # y = Qᵀ v per field
             if elementwise:
                 vs = [row for v in fourier for row in v.unbind(1)]
-                parts.append(torch.stack([_combine(vs, column) for column in self.q.T], -1).flatten(1))
+                parts.append(_Synthesis.apply(self.signs, *vs).flatten(1))
             else:
                 v = torch.cat(fourier, 1) if len(fourier) > 1 else fourier[0]
                 parts.append((v.transpose(1, 2) @ q).reshape(n_rows, -1))
@@ -164,20 +197,64 @@ class FourierProduct:
 ELEMENTWISE_ORDER = 4
 
 
-def _combine(parts: list[torch.Tensor], coefficients: np.ndarray) -> torch.Tensor:
-    """Σ_i c_i parts[i], skipping zeros; where every nonzero c_i has the same magnitude (the signs of
-    C_2, D_1, D_2), a sum of ± parts scaled once."""
-    terms = [(float(c), p) for c, p in zip(coefficients, parts) if c != 0]
-    scale = abs(terms[0][0])
-    if all(abs(c) == scale for c, _ in terms):
-        total = terms[0][1] if terms[0][0] > 0 else -terms[0][1]
-        for c, p in terms[1:]:
-            total = total + p if c > 0 else total - p
-        return total * scale
-    total = terms[0][1] * terms[0][0]
-    for c, p in terms[1:]:
-        total = total + p * c
-    return total
+def _combine_into(out: torch.Tensor, parts, coefficients: np.ndarray) -> torch.Tensor:
+    """out = Σ_i c_i parts[i], skipping zeros, in fused passes (a · x + b · y is one). ``out`` may be
+    a strided view — the transforms write the coordinates of regular fields in place — so the partial
+    sums stay contiguous and only the last pass writes it."""
+    terms = sorted(((float(c), p) for c, p in zip(coefficients, parts) if c != 0), key=lambda t: t[0] != 1)
+    (c0, p0), rest = terms[0], terms[1:]
+    if not rest:
+        return torch.mul(p0, c0, out=out)
+    *middle, (c_last, p_last) = rest
+    total = p0 if c0 == 1 else p0 * c0
+    if middle:
+        total = torch.add(total, middle[0][1], alpha=middle[0][0])
+        for c, p in middle[1:]:
+            total.add_(p, alpha=c)
+    return torch.add(total, p_last, alpha=c_last, out=out)
+
+
+def _synthesize(parts, signs: np.ndarray) -> torch.Tensor:
+    """(N, F, n) with [..., a] = Σ_k signs[k, a] parts[k], parts (N, F) each."""
+    y = parts[0].new_empty(*parts[0].shape, signs.shape[1])
+    for a in range(signs.shape[1]):
+        _combine_into(y[..., a], parts, signs[:, a])
+    return y
+
+
+def _analyse(fields: torch.Tensor, signs: np.ndarray) -> tuple[torch.Tensor, ...]:
+    """u_k = Σ_a signs[k, a] fields[..., a] for each row k of ``signs``, (N, F) each."""
+    xs = fields.unbind(-1)
+    return tuple(_combine_into(fields.new_empty(fields.shape[:-1]), xs, row) for row in signs)
+
+
+class _Analysis(torch.autograd.Function):
+    """The transform into Fourier coordinates; its backward is the synthesis with the same signs, so
+    the input gradient is written field by field in place, not stacked."""
+
+    @staticmethod
+    def forward(ctx, fields, signs):
+        ctx.signs = signs
+        return _analyse(fields, signs)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, *grads):
+        return _synthesize(grads, ctx.signs), None
+
+
+class _Synthesis(torch.autograd.Function):
+    """The transform back to regular fields (N, F, n); its backward is the analysis."""
+
+    @staticmethod
+    def forward(ctx, signs, *parts):
+        ctx.signs = signs
+        return _synthesize(parts, signs)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        return None, *_analyse(grad, ctx.signs)
 
 
 # -- when the Fourier product pays -----------------------------------------------------------------
@@ -247,12 +324,12 @@ def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, de
             torch.set_grad_enabled(backward):
         x = torch.randn(rows, weight.shape[1], device=device, dtype=dtype, requires_grad=backward)
         w = weight.clone().requires_grad_(backward)
+        folded = product.elementwise(dtype)
         with torch.no_grad():
-            cached = [b.to(dtype) for b in product.blocks(weight)]
+            cached = [b.to(dtype) for b in product.blocks(weight, folded)]
         dense = timer(lambda: torch.nn.functional.linear(x, w.to(dtype)))
-        fourier = timer(
-            lambda: product.apply(x, [b.to(dtype) for b in product.blocks(w)] if backward else cached, None)
-        )
+        fourier = timer(lambda: product.apply(
+            x, [b.to(dtype) for b in product.blocks(w, folded)] if backward else cached, None))
         dense(), fourier()  # warm-up
         return _fourier_faster(dense, fourier)
 
@@ -271,6 +348,11 @@ def _fourier_faster(dense, fourier, pairs: int = 5) -> bool:
         return statistics.median(t[1] for t in times) < 0.95 * statistics.median(t[0] for t in times)
 
     return one_set() and one_set()
+
+
+# Part of the cache key: raised whenever the Fourier product's implementation changes, since the
+# timings that chose between it and the dense product then no longer hold.
+PRODUCT_VERSION = 2
 
 
 class _Choices:
@@ -295,7 +377,7 @@ class _Choices:
                 )
         except OSError:
             pass
-        return f"{cpu}|threads={torch.get_num_threads()}|torch {torch.__version__}"
+        return f"{cpu}|threads={torch.get_num_threads()}|torch {torch.__version__}|product {PRODUCT_VERSION}"
 
     def _load(self) -> dict:
         try:

@@ -66,8 +66,9 @@ class EquivariantLinear(Expandable):
         if self._fourier_applies and takes_fourier(self, exact[0], x, dtype):
             # blocks from the exact expansion, then cast: once per expansion (so once per
             # sequence under expand_once, and once while the eval cache holds)
+            folded = self.fourier.elementwise(dtype)
             blocks = self.derived(("fourier", dtype), exact,
-                                  lambda: [b.to(dtype) for b in self.fourier.blocks(exact[0])])
+                                  lambda: [b.to(dtype) for b in self.fourier.blocks(exact[0], folded)])
             bias = exact[1]
             return self.fourier.apply(x.to(dtype), blocks, None if bias is None else bias.to(dtype))
         weight, bias = self.cast(exact, dtype)

@@ -25,6 +25,7 @@ def test_two_arms_train_resume_and_tabulate(tmp_path, capsys):
     assert config["threads"] == 1 and config["encoder_source"].startswith("random")
     table = (out / "ablation.md").read_text()
     assert "| **paper_code** | mean of 1 |" in table and (out / "ablation.csv").is_file()
+    assert f"ψ {config['encoder_sha']}" in table  # which encoder each run's arms shared
     # the same command again: every run is finished, none is started again
     assert ablate.main(args) == 0
     assert "2 of 2 runs already finished" in capsys.readouterr().err
