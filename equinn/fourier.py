@@ -129,7 +129,14 @@ class FourierProduct:
         return out
 
     def _fold_scales(self, like: torch.Tensor) -> list[torch.Tensor]:
-        """Per block, fold of each row's u coordinate times fold of each regular column's v coordinate."""
+        """Per block, fold of each row's u coordinate times fold of each regular column's v coordinate
+        (built once per device and dtype: training derives the blocks on every expansion)."""
+        key = ("fold", like.device, like.dtype)
+        if key not in self._cast:
+            self._cast[key] = self._fold_scale_tensors(like)
+        return self._cast[key]
+
+    def _fold_scale_tensors(self, like: torch.Tensor) -> list[torch.Tensor]:
         scales = []
         for b, _, comps in self.read:
             span = 2 if b.complex_type else b.copies
