@@ -74,6 +74,13 @@ class BlockExpansion:
         self._in_inverse = None if in_perm is None else np.argsort(in_perm)
         self._cast_cache: dict = {}
 
+    def pair(self, t_out: Representation, t_in: Representation):
+        """Where the (t_out, t_in) type pair's coefficients sit: (offset, m_out, m_in, K, basis
+        (K, t_out.dim, t_in.dim) in float64), read as ``coefficients[offset:offset + m_out·m_in·K]
+        .view(m_out, m_in, K)`` over the copies of each type in order of appearance; None where
+        Hom_G(t_in, t_out) = 0."""
+        return self.blocks[list(self._out_types).index(t_out)][list(self._in_types).index(t_in)]
+
     def _bases(self, like: torch.Tensor):
         key = (like.device, like.dtype)
         if key not in self._cast_cache:
@@ -129,46 +136,49 @@ def _group_by_type(rho: Representation):
 
 
 class Expandable(nn.Module):
-    """A module whose forward uses tensors expanded from its own parameters (see module docstring)."""
+    """A module whose forward uses tensors expanded from its own parameters (see module docstring).
+
+    ``_expand()`` gives the dense tensors; a layer may offer other forms of the same expansion
+    (``_expand_form(form)``, e.g. the Fourier-basis blocks of :class:`~equinn.EquivariantLinear`),
+    each cached and shared by the same rules.
+    """
 
     def _expand(self) -> tuple[torch.Tensor | None, ...]:
         raise NotImplementedError
 
-    def _expand_exact(self) -> tuple[torch.Tensor | None, ...]:
+    def _expand_form(self, form) -> tuple[torch.Tensor | None, ...]:
+        raise ValueError(f"{type(self).__name__} has no expansion form {form!r}")
+
+    def _expand_exact(self, form=None) -> tuple[torch.Tensor | None, ...]:
         device = next(self.parameters(recurse=False)).device.type
         with torch.autocast(device, enabled=False):
-            return self._expand()
+            return self._expand() if form is None else self._expand_form(form)
 
-    def expanded(self, dtype: torch.dtype | None = None) -> tuple[torch.Tensor | None, ...]:
-        """The expanded tensors in the parameters' dtype, or cast to ``dtype`` (once per expansion)."""
+    def expanded(self, dtype: torch.dtype | None = None, form=None) -> tuple[torch.Tensor | None, ...]:
+        """The expanded tensors (``form``: None for the dense ones) in the parameters' dtype, or cast
+        to ``dtype`` (once per expansion)."""
         shared = self.__dict__.get("_shared")
-        if shared:  # inside expand_once, after the block's first call: its one expansion
-            tensors = shared[0]
+        if shared is not None and form in shared:  # inside expand_once, after the block's first call
+            tensors = shared[form]
         else:
             params = list(self.parameters(recurse=False))
             needs_grad = torch.is_grad_enabled() and any(p.requires_grad for p in params)
             if self.training or needs_grad:
-                tensors = self._expand_exact()
+                tensors = self._expand_exact(form)
             else:
                 key = tuple((p.data_ptr(), p._version, p.dtype, p.device) for p in params)
-                cache = self.__dict__.get("_eval_cache")
+                caches = self.__dict__.setdefault("_eval_cache", {})
+                cache = caches.get(form)
                 if cache is None or cache[0] != key:
                     with torch.no_grad():
-                        cache = (key, self._expand_exact())
-                    self.__dict__["_eval_cache"] = cache
+                        cache = caches[form] = (key, self._expand_exact(form))
                 tensors = cache[1]
             if shared is not None:
-                shared.append(tensors)
-        return tensors if dtype is None else self.cast(tensors, dtype)
-
-    def cast(
-        self, tensors: tuple[torch.Tensor | None, ...], dtype: torch.dtype
-    ) -> tuple[torch.Tensor | None, ...]:
-        """An expansion's tensors in ``dtype``, cast once for as long as that expansion is current."""
-        if all(t is None or t.dtype == dtype for t in tensors):
+                shared[form] = tensors
+        if dtype is None or all(t is None or t.dtype == dtype for t in tensors):
             return tensors
         return self.derived(
-            ("cast", dtype), tensors, lambda: tuple(None if t is None else t.to(dtype) for t in tensors)
+            ("cast", dtype, form), tensors, lambda: tuple(None if t is None else t.to(dtype) for t in tensors)
         )
 
     def refresh(self) -> None:
@@ -217,7 +227,7 @@ def expand_once(module: nn.Module):
     previous = [m.__dict__.get("_shared") for m in layers]
     for m, p in zip(layers, previous):
         if p is None:
-            m.__dict__["_shared"] = []
+            m.__dict__["_shared"] = {}
     try:
         yield module
     finally:

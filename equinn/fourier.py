@@ -15,6 +15,11 @@ order ≤ 4 in float32 and float64, one small product per field otherwise). Whet
 machine, the precision and the batch: :func:`takes_fourier` measures it once per layer shape, batch
 and precision, cached on disk.
 
+The blocks are linear in the layer's coefficients: each type pair's coefficients w[o, i, k] map to
+ψ's block through a small fixed M_ψ (Q B_k Qᵀ restricted to ψ, B_k the intertwiner basis), so a
+training forward builds them with one small product per type pair — 1/|G| of the dense weight's
+entries — and never expands the dense W (which would then cost two transforms of its own).
+
 Both forms compute the same map; in floating point they differ by rounding (tests/test_linear.py
 compares them to 1e-12 in float64, gradients included).
 """
@@ -32,30 +37,35 @@ import torch
 
 from groups import Representation, fourier_basis, irrep_type
 
+from .expansion import BlockExpansion
+
 
 class FourierProduct:
-    """x ↦ W x for W ∈ Hom_G(regular^F_in, ρ_out), run block-diagonally (module docstring)."""
+    """x ↦ W x for W ∈ Hom_G(regular^F_in, ρ_out), run block-diagonally (module docstring), with
+    the blocks computed from the layer's coefficients (``expansion``'s) and never from the dense W."""
 
-    def __init__(self, rho_in: Representation, rho_out: Representation):
+    def __init__(self, expansion: BlockExpansion):
+        rho_in, rho_out = expansion.rho_in, expansion.rho_out
         if not FourierProduct.applies(rho_in, rho_out):
             raise ValueError(f"no Fourier-basis product for {rho_in} → {rho_out}")
         group = rho_in.group
         self.n = n = group.order
         self.f_in = rho_in.dim // n
         q, blocks = fourier_basis(group)
-        fields, irreps = [], {b.irrep: [] for b in blocks}
+        coordinates: dict[Representation, list[np.ndarray]] = {}  # the output's components by type
         for c, o in zip(rho_out.components, rho_out.offsets):
-            if c == group.regular:
-                fields.append(np.arange(o, o + n))
-            else:
-                irreps[irrep_type(c)].append(np.arange(o, o + c.dim))
+            coordinates.setdefault(c, []).append(np.arange(o, o + c.dim))
+        fields = coordinates.pop(group.regular, [])
         self.f_out = len(fields)
-        self.field_rows = np.concatenate(fields) if fields else np.zeros(0, dtype=np.int64)
-        # the irreps whose Fourier coordinates some output reads, and where they sit in u = Q_in x
+        irreps = {b.irrep: [] for b in blocks}  # ψ → its output types, in the coefficients' order
+        for t in coordinates:
+            irreps[irrep_type(t)].append(t)
+        # the irreps whose Fourier coordinates some output reads, where they sit in u = Q_in x, and
+        # the coordinates of the output irreps of their type
         self.read, start = [], 0
         for b in blocks:
             if self.f_out or irreps[b.irrep]:
-                self.read.append((b, start, irreps[b.irrep]))
+                self.read.append((b, start, [rows for t in irreps[b.irrep] for rows in coordinates[t]]))
                 start += b.stop - b.start
         self.q = q
         self.q_in = np.concatenate([q[b.start:b.stop] for b, _, _ in self.read])
@@ -71,12 +81,33 @@ class FourierProduct:
                 self.fold[b.start:b.stop] = tops.reshape(-1)
         self.signs = q / self.fold[:, None]
         self.signs_in = np.concatenate([self.signs[b.start:b.stop] for b, _, _ in self.read])
-        order = [self.field_rows] + [rows[k:k + 1] for b, _, comps in self.read for rows in comps
-                                     for k in range(b.dim)]
+        order = [np.concatenate(fields) if fields else np.zeros(0, dtype=np.int64)]
+        order += [rows[k:k + 1] for b, _, comps in self.read for rows in comps for k in range(b.dim)]
         order = np.concatenate(order)
         self.layout = None if np.array_equal(order, np.arange(rho_out.dim)) else np.argsort(order)
+        self.maps = [self._coefficient_maps(expansion, b, irreps[b.irrep]) for b, _, _ in self.read]
         self.signature = f"{group}:{rho_in.dim}->{rho_out}"
         self._cast: dict = {}
+
+    def _coefficient_maps(self, expansion: BlockExpansion, b, types) -> list[tuple]:
+        """How ψ's block reads the coefficients: per output type (regular first, then the irrep types
+        of ψ), its (offset, copies, M) with block entries Σ_k w[o, i, k] M[k, c, e] at row (c, i) —
+        u coordinate c of input field i — and column e of output copy o; M in float64, and with
+        ``fold`` moved in (rows by their u coordinate's, regular columns by their v coordinate's)."""
+        regular = expansion.rho_in.group.regular
+        span = 2 if b.complex_type else b.copies
+        fold = self.fold[b.start:b.start + span]
+        maps = []
+        for t in ([regular] if self.f_out else []) + types:
+            offset, copies, _, _, basis = expansion.pair(t, regular)
+            # Q B_k Qᵀ (regular) or B_k Qᵀ (an irrep): ψ's part is the Fourier coordinates' map
+            image = np.einsum("pa,kab,ub->kpu", self.q, basis, self.q) if t == regular else basis @ self.q.T
+            p = b.start if t == regular else 0
+            cols = span if t == regular else (2 if b.complex_type else 1)
+            m = image[:, p:p + cols, b.start:b.start + span].transpose(0, 2, 1)  # (K, c, e)
+            folded = m * fold[None, :, None] * (fold[None, None, :cols] if t == regular else 1.0)
+            maps.append((offset, copies, m, folded))
+        return maps
 
     @staticmethod
     def applies(rho_in: Representation, rho_out: Representation) -> bool:
@@ -88,70 +119,47 @@ class FourierProduct:
     def _constants(self, like: torch.Tensor):
         key = (like.device, like.dtype)
         if key not in self._cast:
-            index = lambda a: torch.as_tensor(a, device=like.device)  # noqa: E731
+            layout = None if self.layout is None else torch.as_tensor(self.layout, device=like.device)
             self._cast[key] = (torch.tensor(self.q, dtype=like.dtype, device=like.device),
-                               torch.tensor(self.q_in, dtype=like.dtype, device=like.device),
-                               index(self.field_rows), None if self.layout is None else index(self.layout),
-                               [index(np.stack(comps)) if comps else None for _, _, comps in self.read])
+                               torch.tensor(self.q_in, dtype=like.dtype, device=like.device), layout)
+        return self._cast[key]
+
+    def _maps(self, like: torch.Tensor, folded: bool) -> list[list[tuple[int, int, torch.Tensor]]]:
+        key = ("maps", like.device, like.dtype, folded)
+        if key not in self._cast:
+            self._cast[key] = [[(offset, copies, torch.tensor(f if folded else m, dtype=like.dtype,
+                                                                device=like.device))
+                                for offset, copies, m, f in maps] for maps in self.maps]
         return self._cast[key]
 
     def elementwise(self, dtype: torch.dtype) -> bool:
         """Whether the transforms run as sums of coordinate views (:data:`ELEMENTWISE_ORDER`)."""
         return self.n <= ELEMENTWISE_ORDER and dtype in (torch.float32, torch.float64)
 
-    def blocks(self, weight: torch.Tensor, folded: bool = False) -> list[torch.Tensor]:
-        """One matrix per irrep ψ read, (K_ψ, O_ψ), from the dense W (ρ_out.dim, ρ_in.dim); ``folded``:
-        with the transforms' scales (``fold``) moved in, for the elementwise transforms."""
-        q, q_in, field_rows, _, comp_rows = self._constants(weight)
-        w_u = (weight.view(-1, self.f_in, self.n) @ q_in.T)  # (out, F_in, u): the input side transformed
-        if self.f_out:  # both sides transformed: (F_out, p, F_in, u)
-            w_reg = torch.einsum("pa,oaiu->opiu", q, w_u[field_rows].view(self.f_out, self.n, self.f_in, -1))
+    def blocks(self, coefficients: torch.Tensor, folded: bool = False) -> list[torch.Tensor]:
+        """One matrix per irrep ψ read, (K_ψ, O_ψ), from the layer's coefficients: rows (c, i),
+        columns [(c′, o) regular fields…, irreps…] (absolutely irreducible ψ; the same matrix for
+        each of ψ's coordinates) or (coordinate, [regular fields…, irreps…]) (complex type); ``folded``:
+        with the transforms' scales moved in, for the elementwise transforms. A few small products —
+        1/|G| of the dense weight's entries — where deriving them from the dense W would first
+        expand it and then transform both of its sides."""
         out = []
-        for (b, us, _), rows in zip(self.read, comp_rows):  # rows: (J, d), the irreps of type ψ read
-            m, p = b.copies, b.start
+        for (b, _, _), maps in zip(self.read, self._maps(coefficients, folded)):
             parts = []
-            if b.complex_type:  # B[(k, i), (k', o)]: ψ's full 2 × 2 blocks
-                if self.f_out:
-                    parts.append(w_reg[:, p:p + 2, :, us:us + 2].permute(3, 2, 1, 0))
-                if rows is not None:
-                    parts.append(w_u[rows][..., us:us + 2].permute(3, 2, 1, 0))
-                out.append(torch.cat(parts, -1).reshape(2 * self.f_in, -1))
-            else:  # B[(c, i), (c', o)], the same for each of ψ's d coordinates (read at k = 0)
-                if self.f_out:
-                    parts.append(
-                        w_reg[:, p:p + m, :, us:us + m].permute(3, 2, 1, 0).reshape(m * self.f_in, -1)
-                    )
-                if rows is not None:
-                    parts.append(w_u[rows[:, 0], :, us:us + m].permute(2, 1, 0).reshape(m * self.f_in, -1))
-                out.append(torch.cat(parts, -1))
-        if folded:
-            out = [block * scale for block, scale in zip(out, self._fold_scales(weight))]
+            for offset, copies, m in maps:
+                k = m.shape[0]
+                w = coefficients[offset:offset + copies * self.f_in * k].view(copies, self.f_in, k)
+                parts.append(torch.einsum("oik,kce->cieo", w, m))  # (span, F_in, e, copies)
+            if b.complex_type:
+                block = (parts[0] if len(parts) == 1 else torch.cat(parts, -1)).reshape(2 * self.f_in, -1)
+            else:
+                parts = [part.reshape(b.copies * self.f_in, -1) for part in parts]
+                block = parts[0] if len(parts) == 1 else torch.cat(parts, -1)
+            out.append(block)
         return out
 
-    def _fold_scales(self, like: torch.Tensor) -> list[torch.Tensor]:
-        """Per block, fold of each row's u coordinate times fold of each regular column's v coordinate
-        (built once per device and dtype: training derives the blocks on every expansion)."""
-        key = ("fold", like.device, like.dtype)
-        if key not in self._cast:
-            self._cast[key] = self._fold_scale_tensors(like)
-        return self._cast[key]
-
-    def _fold_scale_tensors(self, like: torch.Tensor) -> list[torch.Tensor]:
-        scales = []
-        for b, _, comps in self.read:
-            span = 2 if b.complex_type else b.copies
-            fold = self.fold[b.start:b.start + span]
-            irreps = len(comps)
-            if b.complex_type:  # columns (ψ coordinate, [regular fields, irreps])
-                columns = np.concatenate([np.r_[np.full(self.f_out, f), np.ones(irreps)] for f in fold])
-            else:  # columns [(copy, regular field), irreps]
-                columns = np.r_[np.repeat(fold, self.f_out), np.ones(irreps)]
-            scale = np.repeat(fold, self.f_in)[:, None] * columns[None, :]
-            scales.append(torch.tensor(scale, dtype=like.dtype, device=like.device))
-        return scales
-
     def apply(self, x: torch.Tensor, blocks: list[torch.Tensor], bias: torch.Tensor | None) -> torch.Tensor:
-        q, q_in, _, layout, _ = self._constants(x)
+        q, q_in, layout = self._constants(x)
         rows = x.shape[:-1]
         fields = x.reshape(-1, self.f_in, self.n)
         n_rows = fields.shape[0]
@@ -283,35 +291,33 @@ def set_block_product(mode: str) -> str:
     return previous
 
 
-def takes_fourier(layer, weight: torch.Tensor, x: torch.Tensor, dtype: torch.dtype) -> bool:
-    """Whether ``layer`` (with a ``fourier`` product) runs ``x`` (in ``dtype``) block-diagonally."""
+def takes_fourier(layer, x: torch.Tensor, dtype: torch.dtype) -> bool:
+    """Whether ``layer`` (an EquivariantLinear with a ``fourier`` product) runs ``x`` (in ``dtype``)
+    block-diagonally."""
     rows = x.numel() // max(x.shape[-1], 1)
     if _mode == "never" or rows < MIN_ROWS:
         return False
     if _mode == "always":
         return True
-    product = layer.fourier
-    backward = torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad)
+    backward = torch.is_grad_enabled() and (x.requires_grad or layer.coefficients.requires_grad)
     bucket = min(1 << (rows.bit_length() - 1), MEASURE_ROWS)
-    key = (product.signature, bucket, dtype, x.device.type, backward)
+    key = (layer.fourier.signature, bucket, dtype, x.device.type, backward)
     choice = _choices.known.get(key)
     if choice is None:
-        choice = _choices.get(
-            key, lambda: _measure(product, weight.detach(), bucket, dtype, x.device, backward)
-        )
+        choice = _choices.get(key, lambda: _measure(layer, bucket, dtype, x.device, backward))
     return choice
 
 
 MEASURE_ROWS = 16384  # larger batches are decided by this size's measurement (both costs scale with rows)
 
 
-def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, device, backward: bool) -> bool:
+def _measure(layer, rows: int, dtype, device, backward: bool) -> bool:
     """Time both products of this layer on random rows; the Fourier one is taken only where it is
     faster by 5 % in two separate sets of timings (:func:`_fourier_faster`): a wrong Fourier choice
     is kept for good and can cost 2× (on one CPU a single set of 5 pairs chose it for a layer whose
     Fourier product then ran at twice the dense one's time), so one noisy set must not decide. For
-    training (``backward``) the time includes the backward pass and computing the blocks from the
-    dense weight, which a training forward does each time."""
+    training (``backward``) each time includes the backward pass and the expansion from the
+    coefficients — the dense weight or the blocks — which a training forward does each time."""
     def timer(f):
         def run():
             if device.type == "cuda":
@@ -325,18 +331,26 @@ def _measure(product: FourierProduct, weight: torch.Tensor, rows: int, dtype, de
             return time.perf_counter() - start
         return run
 
+    product, expansion = layer.fourier, layer.weight_expansion
     # a forked generator: a run measuring here draws the same training noise as one that reads the cache
     devices = [device] if device.type == "cuda" else []
     with torch.random.fork_rng(devices=devices), torch.autocast(device.type, enabled=False), \
             torch.set_grad_enabled(backward):
-        x = torch.randn(rows, weight.shape[1], device=device, dtype=dtype, requires_grad=backward)
-        w = weight.clone().requires_grad_(backward)
+        x = torch.randn(rows, expansion.rho_in.dim, device=device, dtype=dtype, requires_grad=backward)
+        c = layer.coefficients.detach().clone().requires_grad_(backward)
         folded = product.elementwise(dtype)
-        with torch.no_grad():
-            cached = [b.to(dtype) for b in product.blocks(weight, folded)]
-        dense = timer(lambda: torch.nn.functional.linear(x, w.to(dtype)))
-        fourier = timer(lambda: product.apply(
-            x, [b.to(dtype) for b in product.blocks(w, folded)] if backward else cached, None))
+
+        def weight():
+            return expansion(c).to(dtype)
+
+        def blocks():
+            return [b.to(dtype) for b in product.blocks(c, folded)]
+
+        if not backward:  # eval: both forms come from the eval cache
+            fixed_weight, fixed_blocks = weight(), blocks()
+            weight, blocks = (lambda: fixed_weight), (lambda: fixed_blocks)
+        dense = timer(lambda: torch.nn.functional.linear(x, weight()))
+        fourier = timer(lambda: product.apply(x, blocks(), None))
         dense(), fourier()  # warm-up
         return _fourier_faster(dense, fourier)
 
@@ -359,7 +373,7 @@ def _fourier_faster(dense, fourier, pairs: int = 5) -> bool:
 
 # Part of the cache key: raised whenever the Fourier product's implementation changes, since the
 # timings that chose between it and the dense product then no longer hold.
-PRODUCT_VERSION = 2
+PRODUCT_VERSION = 3
 
 
 class _Choices:

@@ -42,7 +42,7 @@ class EquivariantLinear(Expandable):
     def fourier(self) -> FourierProduct | None:
         """The Fourier-basis form of this layer's map, built on first use; None where there is none."""
         if self._fourier_applies and "_fourier" not in self.__dict__:
-            self.__dict__["_fourier"] = FourierProduct(self.rho_in, self.rho_out)
+            self.__dict__["_fourier"] = FourierProduct(self.weight_expansion)
         return self.__dict__.get("_fourier")
 
     def reset_parameters(self) -> None:
@@ -53,25 +53,25 @@ class EquivariantLinear(Expandable):
                 self.bias_coefficients.zero_()
 
     def _expand(self) -> tuple[torch.Tensor, torch.Tensor | None]:
-        weight = self.weight_expansion(self.coefficients)
-        bias = None
-        if self.bias_coefficients is not None:
-            bias = self.bias_expansion(self.bias_coefficients)[:, 0]
-        return weight, bias
+        return self.weight_expansion(self.coefficients), self._bias()
+
+    def _expand_form(self, form) -> tuple[torch.Tensor | None, ...]:
+        """("fourier", folded): the Fourier-basis blocks (:meth:`FourierProduct.blocks`) and the bias."""
+        _, folded = form
+        return (*self.fourier.blocks(self.coefficients, folded), self._bias())
+
+    def _bias(self) -> torch.Tensor | None:
+        return None if self.bias_coefficients is None else self.bias_expansion(self.bias_coefficients)[:, 0]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_features(self, x, self.rho_in)
         dtype = compute_dtype(x)
-        exact = self.expanded()
-        if self._fourier_applies and takes_fourier(self, exact[0], x, dtype):
-            # blocks from the exact expansion, then cast: once per expansion (so once per
+        if self._fourier_applies and takes_fourier(self, x, dtype):
+            # the blocks in the parameters' dtype, then cast: once per expansion (so once per
             # sequence under expand_once, and once while the eval cache holds)
-            folded = self.fourier.elementwise(dtype)
-            blocks = self.derived(("fourier", dtype), exact,
-                                  lambda: [b.to(dtype) for b in self.fourier.blocks(exact[0], folded)])
-            bias = exact[1]
-            return self.fourier.apply(x.to(dtype), blocks, None if bias is None else bias.to(dtype))
-        weight, bias = self.cast(exact, dtype)
+            *blocks, bias = self.expanded(dtype, form=("fourier", self.fourier.elementwise(dtype)))
+            return self.fourier.apply(x.to(dtype), blocks, bias)
+        weight, bias = self.expanded(dtype)
         return F.linear(x, weight, bias)
 
     @torch.no_grad()

@@ -180,8 +180,9 @@ def _fourier_outputs(G):
 @pytest.mark.parametrize("out", ["regular", "trivial", "mixed"])
 def test_fourier_product_matches_dense_and_is_equivariant(G, mode, out, block_product):
     """Large batches out of regular fields can run block-diagonally in the Fourier basis
-    (equinn.fourier): the same map as the dense product, gradients included, float64 to 1e-12,
-    for every group (sign irreps, absolutely irreducible and complex-type 2-D irreps)."""
+    (equinn.fourier), with blocks computed from the coefficients (no dense weight): the same map as
+    the dense product, gradients included, float64 to 1e-12, for every group (sign irreps,
+    absolutely irreducible and complex-type 2-D irreps)."""
     from equinn.fourier import MIN_ROWS, FourierProduct
 
     torch.manual_seed(0)
@@ -193,7 +194,9 @@ def test_fourier_product_matches_dense_and_is_equivariant(G, mode, out, block_pr
     x = torch.randn(MIN_ROWS, 16 * G.order, dtype=torch.float64, requires_grad=True)
     calls = []
     original = FourierProduct.apply
+    dense_weight = AssertionError("the dense weight expanded: the blocks come from the coefficients")
     with mock.patch("torch.nn.functional.linear", side_effect=AssertionError("dense path taken")), \
+            mock.patch.object(layer, "weight_expansion", mock.Mock(side_effect=dense_weight)), \
             mock.patch.object(FourierProduct, "apply", lambda *a: calls.append(1) or original(*a)):
         fast = layer(x)
     assert calls
@@ -245,7 +248,7 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     verdicts = iter([True, False])
     measured = []
     original_measure = fourier._measure
-    monkeypatch.setattr(fourier, "_measure", lambda *a: measured.append(a[2:]) or next(verdicts))
+    monkeypatch.setattr(fourier, "_measure", lambda *a: measured.append(a[1:]) or next(verdicts))
     calls = []
     original = fourier.FourierProduct.apply
     monkeypatch.setattr(fourier.FourierProduct, "apply", lambda *a: calls.append(1) or original(*a))
@@ -291,6 +294,32 @@ def test_expand_once_in_eval_takes_the_eval_cache():
         with expand_once(layer):
             layer(x)
         assert expand.call_count == 2
+
+
+def test_fourier_blocks_are_expanded_by_the_same_rules(block_product):
+    """The Fourier-basis blocks are an expansion of their own: once per training forward, once per
+    block under expand_once (gradients kept), once in eval until a parameter changes."""
+    from equinn.fourier import MIN_ROWS
+
+    block_product("always")
+    layer = EquivariantLinear(D(2).regular * 4, D(2).regular * 4).double()
+    x = torch.randn(MIN_ROWS, 16, dtype=torch.float64)
+    with mock.patch.object(layer, "_expand_form", wraps=layer._expand_form) as expand, \
+            mock.patch.object(layer, "_expand", side_effect=AssertionError("dense weight expanded")):
+        layer(x), layer(x)
+        assert expand.call_count == 2
+        with expand_once(layer):
+            loss = (layer(x) + layer(torch.tanh(x))).sum()
+        assert expand.call_count == 3
+        loss.backward()
+        assert layer.coefficients.grad.abs().sum() > 0
+        layer.eval()
+        with torch.no_grad():
+            y0, y1 = layer(x), layer(x)
+            assert expand.call_count == 4 and torch.equal(y0, y1)
+            layer.coefficients.mul_(2.0)
+            assert expand.call_count == 4 and not torch.equal(layer(x), y0)
+            assert expand.call_count == 5
 
 
 def test_edits_through_data_are_seen_after_refresh():
