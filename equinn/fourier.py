@@ -273,9 +273,11 @@ class _Synthesis(torch.autograd.Function):
 
 
 # -- when the Fourier product pays -----------------------------------------------------------------
-# Below this many rows a product is latency-bound (the world model's batch of 16 in its time loop),
-# the dense one is always taken, and its floats are those of ``export()``.
-MIN_ROWS = 512
+# Below this many rows (acting, a few environments at a time) the dense product is always taken,
+# and its floats are those of ``export()``. From here up the measurement decides: at the world
+# model's batch of 16, where a step reads the whole weight for a few rows, the blocks' 1/|G| of
+# its entries can pay (D_2), or the transforms' extra passes cost more (D_1).
+MIN_ROWS = 16
 MODES = ("auto", "always", "never")
 _mode = "auto"
 
@@ -300,24 +302,26 @@ def takes_fourier(layer, x: torch.Tensor, dtype: torch.dtype) -> bool:
     if _mode == "always":
         return True
     backward = torch.is_grad_enabled() and (x.requires_grad or layer.coefficients.requires_grad)
+    sequence = layer.__dict__.get("_shared") is not None  # in expand_once: one expansion for every step
     bucket = min(1 << (rows.bit_length() - 1), MEASURE_ROWS)
-    key = (layer.fourier.signature, bucket, dtype, x.device.type, backward)
+    key = (layer.fourier.signature, bucket, dtype, x.device.type, backward, sequence)
     choice = _choices.known.get(key)
     if choice is None:
-        choice = _choices.get(key, lambda: _measure(layer, bucket, dtype, x.device, backward))
+        choice = _choices.get(key, lambda: _measure(layer, bucket, dtype, x.device, backward, sequence))
     return choice
 
 
 MEASURE_ROWS = 16384  # larger batches are decided by this size's measurement (both costs scale with rows)
 
 
-def _measure(layer, rows: int, dtype, device, backward: bool) -> bool:
+def _measure(layer, rows: int, dtype, device, backward: bool, sequence: bool) -> bool:
     """Time both products of this layer on random rows; the Fourier one is taken only where it is
     faster by 5 % in two separate sets of timings (:func:`_fourier_faster`): a wrong Fourier choice
     is kept for good and can cost 2× (on one CPU a single set of 5 pairs chose it for a layer whose
     Fourier product then ran at twice the dense one's time), so one noisy set must not decide. For
-    training (``backward``) each time includes the backward pass and the expansion from the
-    coefficients — the dense weight or the blocks — which a training forward does each time."""
+    training (``backward``) each time includes the backward pass, and — outside a ``sequence``
+    (``expand_once``), where one expansion serves every step — the expansion from the coefficients
+    (the dense weight or the blocks), which a training forward then does each time."""
     def timer(f):
         def run():
             if device.type == "cuda":
@@ -346,8 +350,10 @@ def _measure(layer, rows: int, dtype, device, backward: bool) -> bool:
         def blocks():
             return [b.to(dtype) for b in product.blocks(c, folded)]
 
-        if not backward:  # eval: both forms come from the eval cache
-            fixed_weight, fixed_blocks = weight(), blocks()
+        if not backward or sequence:  # expanded once: from the eval cache, or once per sequence
+            with torch.no_grad():
+                fixed_weight = weight().requires_grad_(backward)
+                fixed_blocks = [b.requires_grad_(backward) for b in blocks()]
             weight, blocks = (lambda: fixed_weight), (lambda: fixed_blocks)
         dense = timer(lambda: torch.nn.functional.linear(x, weight()))
         fourier = timer(lambda: product.apply(x, blocks(), None))
@@ -408,10 +414,10 @@ class _Choices:
         return stored if isinstance(stored, dict) else {}
 
     def get(self, key: tuple, measure) -> bool:
-        signature, rows, dtype, device, backward = key
+        signature, rows, dtype, device, backward, sequence = key
         name = (
             f"{signature}|rows={rows}|{str(dtype).removeprefix('torch.')}|{device}"
-            f"|{'train' if backward else 'forward'}"
+            f"|{'train' if backward else 'forward'}{'|sequence' if sequence else ''}"
         )
         self.known[key] = self._lookup(name, measure)
         return self.known[key]
@@ -439,5 +445,6 @@ _choices = _Choices()
 
 
 def block_product_choices() -> dict[str, bool]:
-    """The choices this process has made or loaded (layer shape, rows, dtype, device, mode → Fourier?)."""
+    """The choices this process has made or loaded (layer shape, rows, dtype, device, mode and
+    whether in a sequence → Fourier?)."""
     return dict(_choices._memory or {})

@@ -237,15 +237,16 @@ def test_fourier_product_only_out_of_regular_fields_into_irreps_and_regular_fiel
 
 
 def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, tmp_path, monkeypatch):
-    """``auto`` times both products once per layer shape, rows, dtype and device, keeps the answer
-    on disk for the machine, and follows it; a batch below MIN_ROWS never measures."""
+    """``auto`` times both products once per layer shape, rows, dtype, device, train or forward, and
+    in a sequence (expand_once) or not, keeps the answer on disk for the machine, and follows it; a
+    batch below MIN_ROWS never measures."""
     import equinn.fourier as fourier
 
     monkeypatch.setenv("EQUINN_CACHE", str(tmp_path))
     monkeypatch.setattr(fourier, "_choices", fourier._Choices())
     block_product("auto")
     layer = EquivariantLinear(D(2).regular * 8, D(2).regular * 8)
-    verdicts = iter([True, False])
+    verdicts = iter([True, False, False])
     measured = []
     original_measure = fourier._measure
     monkeypatch.setattr(fourier, "_measure", lambda *a: measured.append(a[1:]) or next(verdicts))
@@ -257,15 +258,19 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     layer(torch.randn(700, 32))  # same bucket: no second measurement
     with torch.no_grad():
         layer(torch.randn(2048, 32))  # forward only, another bucket: measured slower → dense
-    layer(torch.randn(100, 32))  # below MIN_ROWS
+    layer(torch.randn(fourier.MIN_ROWS - 1, 32))  # below MIN_ROWS
+    with expand_once(layer):  # a sequence (one expansion for every step) is a shape of its own
+        layer(torch.randn(600, 32)), layer(torch.randn(600, 32))
     assert measured == [
-        (512, torch.float32, torch.device("cpu"), True),
-        (2048, torch.float32, torch.device("cpu"), False),
+        (512, torch.float32, torch.device("cpu"), True, False),
+        (2048, torch.float32, torch.device("cpu"), False, False),
+        (512, torch.float32, torch.device("cpu"), True, True),
     ]
     assert len(calls) == 2
     stored = json.loads((tmp_path / "block_product.json").read_text())
     (choices,) = stored.values()
-    assert sorted(choices.values()) == [False, True]
+    assert sorted(choices.values()) == [False, False, True]
+    assert sum(name.endswith("|train|sequence") for name in choices) == 1
     monkeypatch.setattr(fourier, "_choices", fourier._Choices())  # a new process on the same machine
     monkeypatch.setattr(fourier, "_measure", lambda *a: pytest.fail("measured again"))
     layer(torch.randn(600, 32))
@@ -278,6 +283,10 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     torch.set_rng_state(state)
     b = layer(torch.randn(600, 32)) + torch.randn(1)
     assert torch.equal(a, b)
+    with expand_once(layer):  # measured for real in a sequence: each product's expansion made once
+        loss = layer(torch.randn(600, 32)).sum()
+    loss.backward()
+    assert any(name.endswith("|train|sequence") for name in fourier.block_product_choices())
 
 
 def test_expand_once_in_eval_takes_the_eval_cache():
