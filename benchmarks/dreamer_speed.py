@@ -86,19 +86,27 @@ def gemm_rate(dtype: torch.dtype, rounds: int = 10) -> float:
     return 2 * 16384 * 724 * 724 * rounds / (time.perf_counter() - t0)
 
 
-def time_updates(agent: Agent, batch: dict, rounds: int) -> tuple[float, float]:
-    for _ in range(2):  # warm-up, and the Fourier-vs-dense measurements of every layer shape
-        _, post = agent.train_world_model(batch)
-        agent.train_actor_critic(post.detach(), batch)
-    wm, ac = [], []
+def one_update(agent: Agent, batch: dict) -> tuple[float, float]:
+    """Seconds of one world-model update and of one actor-critic update."""
+    t0 = time.perf_counter()
+    _, post = agent.train_world_model(batch)
+    t1 = time.perf_counter()
+    agent.train_actor_critic(post.detach(), batch)
+    return t1 - t0, time.perf_counter() - t1
+
+
+def time_updates(contenders: dict, rounds: int) -> dict:
+    """Median (world model, actor-critic) seconds per contender (name → (agent, batch)), the rounds
+    taking every contender in turn, so the VM's drift (tens of percent within an hour) moves all of
+    them alike and the ratios between them hold."""
+    for agent, batch in contenders.values():
+        for _ in range(2):  # warm-up, and the Fourier-vs-dense measurements of every layer shape
+            one_update(agent, batch)
+    times = {name: [] for name in contenders}
     for _ in range(rounds):
-        t0 = time.perf_counter()
-        _, post = agent.train_world_model(batch)
-        t1 = time.perf_counter()
-        agent.train_actor_critic(post.detach(), batch)
-        t2 = time.perf_counter()
-        wm.append(t1 - t0), ac.append(t2 - t1)
-    return statistics.median(wm), statistics.median(ac)
+        for name, (agent, batch) in contenders.items():
+            times[name].append(one_update(agent, batch))
+    return {name: tuple(statistics.median(t[i] for t in ts) for i in range(2)) for name, ts in times.items()}
 
 
 def resnet_embedding(kind: str, symmetry):
@@ -138,13 +146,15 @@ def main() -> int:
     rates = {dtype: gemm_rate(dtype) for dtype in args.precisions}
     rows = {}
     for dtype in args.precisions:
+        contenders = {}
         for name, kind, symmetry in CONTENDERS:
             torch.manual_seed(0)
             agent = Agent(kind, symmetry, cfg, rho_embed=resnet_embedding(kind, symmetry),
                           compute_dtype=dtype)
-            batch = batch_for(agent)
-            wm, ac = time_updates(agent, batch, args.rounds)
-            rows[name, dtype] = (wm, ac, update_flops(agent, batch))
+            contenders[name] = (agent, batch_for(agent))
+        for name, (wm, ac) in time_updates(contenders, args.rounds).items():
+            rows[name, dtype] = (wm, ac, update_flops(*contenders[name]))
+        del contenders
     peer = None
     if args.peer_python:
         peer = peer_updates(args.peer_python, args.rounds, args.threads, args.precisions)
@@ -154,7 +164,8 @@ def main() -> int:
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
         f"Code: {code_version()}. Command: `python benchmarks/dreamer_speed.py {' '.join(sys.argv[1:])}` "
-        f"(medians; recipe {args.recipe}; batch 16 × 64, imagination 15 steps from 1024 states; "
+        f"(medians of rounds that take every model in turn; recipe {args.recipe}; batch 16 × 64, "
+        "imagination 15 steps from 1024 states; "
         "glibc keeps freed memory, as in training).",
         "",
         *precision_lines(args),
