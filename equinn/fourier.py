@@ -79,8 +79,9 @@ class FourierProduct:
             tops = np.array([m[0] for m in magnitudes]).reshape(-1, span)  # (ψ's coordinates, span)
             if all(uniform) and np.allclose(tops, tops[0]):  # the same fold for each coordinate's block
                 self.fold[b.start:b.stop] = tops.reshape(-1)
-        self.signs = q / self.fold[:, None]
-        self.signs_in = np.concatenate([self.signs[b.start:b.stop] for b, _, _ in self.read])
+        self.signs = _SignSums(q / self.fold[:, None])
+        rows_in = [self.signs.matrix[b.start:b.stop] for b, _, _ in self.read]
+        self.signs_in = _SignSums(np.concatenate(rows_in))
         order = [np.concatenate(fields) if fields else np.zeros(0, dtype=np.int64)]
         order += [rows[k:k + 1] for b, _, comps in self.read for rows in comps for k in range(b.dim)]
         order = np.concatenate(order)
@@ -185,16 +186,19 @@ class FourierProduct:
                     irreps.append(v[:, :, self.f_out:].transpose(1, 2).flatten(1))
             else:
                 vs = [u(us + k * m, us + (k + 1) * m) @ block for k in range(b.dim)]
-                fourier += [v[:, : m * self.f_out].view(n_rows, m, self.f_out) for v in vs]
+                # one copy (sign irreps): v itself, (N, F_out), so the synthesis needs no unbind
+                fourier += [v[:, :self.f_out] if m == 1 else v[:, :m * self.f_out].view(n_rows, m, self.f_out)
+                            for v in vs]
                 if comps:
                     irreps.append(vs[0][:, m * self.f_out:] if b.dim == 1 else
                                   torch.stack([v[:, m * self.f_out:] for v in vs], -1).flatten(1))
         parts = []
         if self.f_out:  # y = Qᵀ v per field
             if elementwise:
-                vs = [row for v in fourier for row in v.unbind(1)]
+                vs = [row for v in fourier for row in (v.unbind(1) if v.dim() == 3 else (v,))]
                 parts.append(_Synthesis.apply(self.signs, *vs).flatten(1))
             else:
+                fourier = [v if v.dim() == 3 else v[:, None] for v in fourier]
                 v = torch.cat(fourier, 1) if len(fourier) > 1 else fourier[0]
                 parts.append((v.transpose(1, 2) @ q).reshape(n_rows, -1))
         parts += irreps
@@ -212,35 +216,50 @@ class FourierProduct:
 ELEMENTWISE_ORDER = 4
 
 
-def _combine_into(out: torch.Tensor, parts, coefficients: np.ndarray) -> torch.Tensor:
-    """out = Σ_i c_i parts[i], skipping zeros, in fused passes (a · x + b · y is one). ``out`` may be
-    a strided view — the transforms write the coordinates of regular fields in place — so the partial
-    sums stay contiguous and only the last pass writes it."""
-    terms = sorted(((float(c), p) for c, p in zip(coefficients, parts) if c != 0), key=lambda t: t[0] != 1)
-    (c0, p0), rest = terms[0], terms[1:]
+class _SignSums:
+    """The sums a transform with coefficient matrix S makes, planned once: by row, u_k = Σ_a S[k, a]
+    x_a (the analysis), and by column, y_a = Σ_k S[k, a] v_k (the synthesis, and the analysis's
+    backward) — each as (coefficient, index) terms without the zeros, unit coefficients first."""
+
+    def __init__(self, matrix: np.ndarray):
+        self.matrix = matrix
+        self.rows = [_terms(row) for row in matrix]
+        self.columns = [_terms(column) for column in matrix.T]
+
+
+def _terms(coefficients: np.ndarray) -> tuple[tuple[float, int], ...]:
+    terms = [(float(c), i) for i, c in enumerate(coefficients) if c != 0]
+    return tuple(sorted(terms, key=lambda t: t[0] != 1))
+
+
+def _combine_into(out: torch.Tensor, parts, terms) -> torch.Tensor:
+    """out = Σ c · parts[i] over the (c, i) terms, in fused passes (a · x + b · y is one). ``out``
+    may be a strided view — the transforms write the coordinates of regular fields in place — so the
+    partial sums stay contiguous and only the last pass writes it."""
+    (c0, i0), rest = terms[0], terms[1:]
     if not rest:
-        return torch.mul(p0, c0, out=out)
-    *middle, (c_last, p_last) = rest
-    total = p0 if c0 == 1 else p0 * c0
+        return torch.mul(parts[i0], c0, out=out)
+    *middle, (c_last, i_last) = rest
+    total = parts[i0] if c0 == 1 else parts[i0] * c0
     if middle:
-        total = torch.add(total, middle[0][1], alpha=middle[0][0])
-        for c, p in middle[1:]:
-            total.add_(p, alpha=c)
-    return torch.add(total, p_last, alpha=c_last, out=out)
+        total = torch.add(total, parts[middle[0][1]], alpha=middle[0][0])
+        for c, i in middle[1:]:
+            total.add_(parts[i], alpha=c)
+    return torch.add(total, parts[i_last], alpha=c_last, out=out)
 
 
-def _synthesize(parts, signs: np.ndarray) -> torch.Tensor:
-    """(N, F, n) with [..., a] = Σ_k signs[k, a] parts[k], parts (N, F) each."""
-    y = parts[0].new_empty(*parts[0].shape, signs.shape[1])
-    for a in range(signs.shape[1]):
-        _combine_into(y[..., a], parts, signs[:, a])
+def _synthesize(parts, sums: _SignSums) -> torch.Tensor:
+    """(N, F, n) with [..., a] = Σ_k S[k, a] parts[k], parts (N, F) each."""
+    y = parts[0].new_empty(*parts[0].shape, len(sums.columns))
+    for a, terms in enumerate(sums.columns):
+        _combine_into(y[..., a], parts, terms)
     return y
 
 
-def _analyse(fields: torch.Tensor, signs: np.ndarray) -> tuple[torch.Tensor, ...]:
-    """u_k = Σ_a signs[k, a] fields[..., a] for each row k of ``signs``, (N, F) each."""
+def _analyse(fields: torch.Tensor, sums: _SignSums) -> tuple[torch.Tensor, ...]:
+    """u_k = Σ_a S[k, a] fields[..., a] for each row k of S, (N, F) each."""
     xs = fields.unbind(-1)
-    return tuple(_combine_into(fields.new_empty(fields.shape[:-1]), xs, row) for row in signs)
+    return tuple(_combine_into(fields.new_empty(fields.shape[:-1]), xs, terms) for terms in sums.rows)
 
 
 class _Analysis(torch.autograd.Function):
@@ -379,7 +398,7 @@ def _fourier_faster(dense, fourier, pairs: int = 5) -> bool:
 
 # Part of the cache key: raised whenever the Fourier product's implementation changes, since the
 # timings that chose between it and the dense product then no longer hold.
-PRODUCT_VERSION = 3
+PRODUCT_VERSION = 4
 
 
 class _Choices:
