@@ -92,9 +92,10 @@ class FourierProduct:
 
     def _coefficient_maps(self, expansion: BlockExpansion, b, types) -> list[tuple]:
         """How ψ's block reads the coefficients: per output type (regular first, then the irrep types
-        of ψ), its (offset, copies, M) with block entries Σ_k w[o, i, k] M[k, c, e] at row (c, i) —
-        u coordinate c of input field i — and column e of output copy o; M in float64, and with
-        ``fold`` moved in (rows by their u coordinate's, regular columns by their v coordinate's)."""
+        of ψ), its (offset, copies, M, M folded) with block entries Σ_k w[o, i, k] M[k, c, e] at row
+        (c, i) — u coordinate c of input field i — and column e of output copy o; M in float64, and
+        M folded with ``fold`` moved in (rows by their u coordinate's, regular columns by their v
+        coordinate's)."""
         regular = expansion.rho_in.group.regular
         span = 2 if b.complex_type else b.copies
         fold = self.fold[b.start:b.start + span]
