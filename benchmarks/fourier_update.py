@@ -13,7 +13,6 @@ from __future__ import annotations
 import datetime
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -25,16 +24,13 @@ from dreamer.provenance import code_version
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import arguments, machine, write_report  # noqa: E402 - needs the sys.path entry above
-from dreamer_speed import CONTENDERS, batch_for, resnet_embedding  # noqa: E402
+from dreamer_speed import CONTENDERS, batch_for, one_update, resnet_embedding  # noqa: E402
 
 MODES = ("auto", "never")
 
 
 def update(agent: Agent, batch: dict) -> float:
-    start = time.perf_counter()
-    _, post = agent.train_world_model(batch)
-    agent.train_actor_critic(post.detach(), batch)
-    return time.perf_counter() - start
+    return sum(one_update(agent, batch))
 
 
 def main() -> int:
