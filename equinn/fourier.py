@@ -176,32 +176,29 @@ class FourierProduct:
 
             def u(start: int, stop: int) -> torch.Tensor:
                 return u_all[:, start:stop].reshape(n_rows, -1)
-        fourier, irreps = [], []  # v's coordinates in Q's order, (N, ·, F_out) each; the irrep outputs
+        fourier, irreps = [], []  # v's coordinates in Q's order, (N, F_out) each; the irrep outputs
         for (b, us, comps), block in zip(self.read, blocks):
             m = b.copies
             # the irreps of type ψ are the last columns of ψ's product; each comes out as its d coordinates
             if b.complex_type:
                 v = (u(us, us + 2) @ block).view(n_rows, 2, -1)
-                fourier.append(v[:, :, : self.f_out])
+                fourier += v[:, :, : self.f_out].unbind(1)
                 if comps:
                     irreps.append(v[:, :, self.f_out:].transpose(1, 2).flatten(1))
             else:
                 vs = [u(us + k * m, us + (k + 1) * m) @ block for k in range(b.dim)]
-                # one copy (sign irreps): v itself, (N, F_out), so the synthesis needs no unbind
-                fourier += [v[:, :self.f_out] if m == 1 else v[:, :m * self.f_out].view(n_rows, m, self.f_out)
-                            for v in vs]
+                for v in vs:  # one copy (sign irreps): v itself, without an unbind
+                    head = v[:, :m * self.f_out]
+                    fourier += [head] if m == 1 else head.view(n_rows, m, self.f_out).unbind(1)
                 if comps:
                     irreps.append(vs[0][:, m * self.f_out:] if b.dim == 1 else
                                   torch.stack([v[:, m * self.f_out:] for v in vs], -1).flatten(1))
         parts = []
         if self.f_out:  # y = Qᵀ v per field
             if elementwise:
-                vs = [row for v in fourier for row in (v.unbind(1) if v.dim() == 3 else (v,))]
-                parts.append(_Synthesis.apply(self.signs, *vs).flatten(1))
+                parts.append(_Synthesis.apply(self.signs, *fourier).flatten(1))
             else:
-                fourier = [v if v.dim() == 3 else v[:, None] for v in fourier]
-                v = torch.cat(fourier, 1) if len(fourier) > 1 else fourier[0]
-                parts.append((v.transpose(1, 2) @ q).reshape(n_rows, -1))
+                parts.append((torch.stack(fourier, 2) @ q).reshape(n_rows, -1))
         parts += irreps
         y = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
         if layout is not None:
