@@ -76,14 +76,14 @@ def update_flops(agent: Agent, batch: dict) -> float:
 
 def gemm_rate(dtype: torch.dtype, rounds: int = 10) -> float:
     """FLOP/s of this machine's dense product in ``dtype`` at the update's typical shape
-    (16384 × 724 × 724)."""
-    x, w = torch.randn(16384, 724, dtype=dtype), torch.randn(724, 724, dtype=dtype)
+    (16384 × 736 × 736: D_1's hidden layer)."""
+    x, w = torch.randn(16384, 736, dtype=dtype), torch.randn(736, 736, dtype=dtype)
     for _ in range(2):
         torch.nn.functional.linear(x, w)
     t0 = time.perf_counter()
     for _ in range(rounds):
         torch.nn.functional.linear(x, w)
-    return 2 * 16384 * 724 * 724 * rounds / (time.perf_counter() - t0)
+    return 2 * 16384 * 736 * 736 * rounds / (time.perf_counter() - t0)
 
 
 def one_update(agent: Agent, batch: dict) -> tuple[float, float]:
@@ -169,7 +169,7 @@ def main() -> int:
         "glibc keeps freed memory, as in training).",
         "",
         *precision_lines(args),
-        "Dense-product rate at 16384 × 724 × 724: " + ", ".join(
+        "Dense-product rate at 16384 × 736 × 736: " + ", ".join(
             f"{label(d)} {r / 1e9:.0f} GFLOP/s" for d, r in rates.items()) + ".",
         "",
         "| model | precision | world model | actor-critic | total | GFLOP | floor | total / floor | "

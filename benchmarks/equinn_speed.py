@@ -54,19 +54,28 @@ def bench_linear(rounds: int):
 
 
 def bench_fourier(rounds: int, dtype: torch.dtype):
-    """Layers out of regular fields at the update's shapes (default sizes: hidden 362 / 256 / 256
-    fields for D_1 / D_2 / C_4), forward+backward: the dense product (what nn.Linear of that size
+    """Layers out of regular fields at the update's shapes (the default sizes' hidden and GRU
+    fields of D_1, D_2, C_4), forward+backward: the dense product (what nn.Linear of that size
     costs) against the Fourier-basis product (equinn.fourier), each forced, in ``dtype``."""
     import equinn.fourier as fourier
+    from dreamer.config import ModelConfig, regular_fields
+
+    cfg = ModelConfig()
+
+    def hidden(G):
+        return G.regular * regular_fields(cfg.units, G, cfg.field_multiple)
+
+    def gates(G):
+        return G.regular * (3 * regular_fields(cfg.deter, G, cfg.field_multiple))
 
     shapes = [
-        ("hidden → hidden", D(1).regular * 362, D(1).regular * 362, 16384),
-        ("hidden → hidden", D(2).regular * 256, D(2).regular * 256, 16384),
-        ("hidden → hidden", C(4).regular * 256, C(4).regular * 256, 16384),
-        ("hidden → 255 value bins", D(1).regular * 362, D(1).trivial * 255, 16384),
-        ("hidden → 255 value bins", C(4).regular * 256, C(4).trivial * 255, 16384),
-        ("GRU input gates, per imagination step", D(1).regular * 362, D(1).regular * 543, 1024),
-        ("GRU input gates, per imagination step", C(4).regular * 256, C(4).regular * 384, 1024),
+        ("hidden → hidden", hidden(D(1)), hidden(D(1)), 16384),
+        ("hidden → hidden", hidden(D(2)), hidden(D(2)), 16384),
+        ("hidden → hidden", hidden(C(4)), hidden(C(4)), 16384),
+        ("hidden → 255 value bins", hidden(D(1)), D(1).trivial * 255, 16384),
+        ("hidden → 255 value bins", hidden(C(4)), C(4).trivial * 255, 16384),
+        ("GRU input gates, per imagination step", hidden(D(1)), gates(D(1)), 1024),
+        ("GRU input gates, per imagination step", hidden(C(4)), gates(C(4)), 1024),
     ]
     out = []
     for name, rho_in, rho_out, rows in shapes:

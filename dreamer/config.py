@@ -49,6 +49,10 @@ class ModelConfig:
     units: int = 512          # hidden units of every MLP
     deter: int = 256          # deterministic state h_t
     stoch: int = 32           # Gaussian stochastic state z_t
+    # equivariant field counts size/√|G| are rounded to a multiple of this from 4 multiples up: widths
+    # such as D_1's 362 fields run the CPU's products ~25 % below its rate, and 16 floats are one
+    # AVX-512 vector, two of AVX2's (1: the plain rounding of the paper's code)
+    field_multiple: int = 16
     mlp_layers: int = 2       # hidden layers of the actor, critic and embedding predictor (table 2)
     head_layers: int = 1      # hidden layers of the reward and continue heads
     # GRU cell of the RSSM: "torch" gating (nn.GRUCell) or DreamerV3's, which normalises the gates'
@@ -108,6 +112,8 @@ class ModelConfig:
     swav_norm: float = 0.0
 
     def __post_init__(self):
+        if self.field_multiple < 1:
+            raise ValueError(f"field_multiple must be a positive integer, got {self.field_multiple!r}")
         for name, valid in (("critic_target", CRITIC_TARGETS), ("actor_grad", ACTOR_GRADS)):
             if getattr(self, name) not in valid:
                 raise ValueError(f"{name} must be one of {', '.join(valid)}, got {getattr(self, name)!r}")
@@ -120,10 +126,15 @@ class ModelConfig:
         return dataclasses.replace(self, **changes)
 
 
-def regular_fields(size: int, group: Group) -> int:
+def regular_fields(size: int, group: Group, multiple: int = 1) -> int:
     """Regular fields for a plain layer of ``size`` units: size/√|G|, so that the parameter count
-    (fields² · |G| per layer) stays that of the plain model, as the paper's reference code does."""
-    return max(1, round(size / math.sqrt(group.order)))
+    (fields² · |G| per layer) stays that of the plain model, as the paper's reference code does —
+    rounded to a multiple of ``multiple`` where that leaves at least 4 of them (a few percent of the
+    parameters, for products at the CPU's vector width)."""
+    fields = size / math.sqrt(group.order)
+    if round(fields) < 4 * multiple:
+        return max(1, round(fields))
+    return multiple * round(fields / multiple)
 
 
 # The recipes the learning A/B compares, as changes to the defaults (= the paper's table 2).

@@ -38,6 +38,6 @@ class Spaces:
         if {k: rho.dim for k, rho in vectors.items()} != layout.vectors:
             raise ValueError(f"the symmetry declares vectors {sorted(vectors)} but the observation layout "
                              f"has {sorted(layout.vectors)} (sizes must match too)")
-        regular = group.regular
-        return Spaces(group, symmetry.action, vectors, regular * regular_fields(cfg.units, group),
-                      regular * regular_fields(cfg.deter, group), regular * regular_fields(cfg.stoch, group))
+        units, deter, stoch = (group.regular * regular_fields(size, group, cfg.field_multiple)
+                               for size in (cfg.units, cfg.deter, cfg.stoch))
+        return Spaces(group, symmetry.action, vectors, units, deter, stoch)

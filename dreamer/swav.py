@@ -110,7 +110,7 @@ class SwAVPrediction(ObservationModel):
         super().__init__()
         G, self.cfg = spaces.group, cfg
         self.order, self.vectors = G.order, dict(spaces.vectors)
-        fields = regular_fields(cfg.units, G)
+        fields = regular_fields(cfg.units, G, cfg.field_multiple)
         conv = ConvEncoder(image_shape, cfg.cnn_depth)
         self.encoder = FrameAveraging(nn.Sequential(conv, nn.Linear(conv.out_dim, fields)), G, fields)
         rho_x, rho_p = self.encoder.rho_out, G.regular * cfg.swav_dim

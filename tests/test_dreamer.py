@@ -273,6 +273,21 @@ def test_parameter_counts_stay_close_across_groups():
             assert 0.7 < c[module] / plain[module] < 1.3, (name, module, c[module], plain[module])
 
 
+def test_field_counts_are_size_over_sqrt_order_rounded_to_the_multiple():
+    from dreamer.config import regular_fields
+    from groups import C, D
+
+    # 512/√2 = 362.04, 256/√2 = 181.02, 32/√2 = 22.6; 512/√8 = 181.02, 256/√8 = 90.5
+    assert [regular_fields(s, D(1)) for s in (512, 256, 32)] == [362, 181, 23]
+    assert [regular_fields(s, D(1), 16) for s in (512, 256, 32)] == [368, 176, 23]
+    assert [regular_fields(s, C(8), 16) for s in (512, 256, 32)] == [176, 96, 11]
+    assert [regular_fields(s, D(2), 16) for s in (512, 256, 32)] == [256, 128, 16]
+    assert [regular_fields(s, C(1), 16) for s in (512, 256, 32, 3)] == [512, 256, 32, 3]
+    assert regular_fields(1, C(8), 16) == 1
+    with pytest.raises(ValueError, match="field_multiple must be a positive integer"):
+        ModelConfig(field_multiple=0)
+
+
 def test_bad_agent_names_valid_ones():
     with pytest.raises(ValueError, match="valid: equidreamer, dreamer_plus, dreamerv3"):
         Agent("dreamer", SYMMETRIES["cartpole D_1"], SMALL)
