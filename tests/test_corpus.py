@@ -50,6 +50,8 @@ CASES = [
      "actor_grad must be one of reinforce, backprop", None),
     ("train bad critic_target", train, ["model.critic_target=fast"],
      "critic_target must be one of slow, online", None),
+    ("train zero field_multiple", train, ["model.field_multiple=0"],
+     "field_multiple must be a positive integer, got 0", None),
     ("train bad precision", train, ["precision=fp8"],
      "precision must be one of auto, float32, bfloat16", None),
     ("train bad device", train, ["device=tpu"], "device must be auto, cpu or cuda[:N]", None),
