@@ -5,6 +5,8 @@ class would name the module that saved it, ``__main__`` for the CLI): the settin
 counters, the agent's and optimisers' state, the random states and how many replay steps it covers
 (the replay itself lives in ``<logdir>/replay/``). ``format`` numbers the layout; a checkpoint
 without it is format 1, whose RSSM weights had older names (:data:`RENAMED`): they are renamed on load.
+Formats 1 and 2 predate ``model.field_multiple`` and were made with field counts rounded plainly: they
+load with ``field_multiple=1``, the sizes their weights have.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from .storage import atomic_write
 
 CHECKPOINT = "checkpoint.pt"
 WEIGHTS = "weights.pt"  # the agent alone, as dreamer.export writes it; loaded by the same load()
-FORMAT = 2
+FORMAT = 3
 # the settings a checkpoint must share with the command that resumes it
 COMPARED = ("task", "agent", "action_repeat", "model", "encoder", "batch", "length", "capacity")
 # format 1 → 2: the RSSM's GRU input and posterior layers took the names of what they compute
@@ -60,6 +62,8 @@ def load(path: Path, cfg: TrainConfig | None = None) -> dict:
     if version == 1 and isinstance(ckpt.get("agent"), dict):
         ckpt["agent"] = {_renamed(k): v for k, v in ckpt["agent"].items()}
     try:
+        if version <= 2:
+            ckpt["config"]["model"].setdefault("field_multiple", 1)
         ckpt["config"] = TrainConfig.from_dict(ckpt["config"])
         ckpt["counters"], ckpt["agent"]  # noqa: B018 - a truncated file fails here
     except Exception as e:  # noqa: BLE001 - as above

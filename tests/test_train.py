@@ -325,6 +325,28 @@ def test_checkpoints_of_the_previous_format_load_and_newer_ones_are_refused(tmp_
     assert len(err) == 1 and f"has format {checkpoint.FORMAT + 1}, newer than this code reads" in err[0]
 
 
+def test_checkpoints_from_before_field_multiple_load_with_the_plain_rounding(tmp_path, capsys):
+    """A format-2 checkpoint has no ``model.field_multiple``: its weights have the plainly rounded
+    field counts (D_1: 128/√2 → 91 fields, where the default multiple of 16 gives 96), so it loads
+    with field_multiple=1, resumes under that setting and names the setting that differs otherwise."""
+    from dreamer import checkpoint
+
+    sizes = ("task=cartpole_swingup", "model.units=128")
+    assert _run(tmp_path, *sizes, "model.field_multiple=1", "steps=80") == 0
+    path = tmp_path / "run" / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    assert state["config"]["model"]["field_multiple"] == 1
+    del state["config"]["model"]["field_multiple"]
+    torch.save({**state, "format": 2}, path)
+    assert checkpoint.load(path)["config"].model.field_multiple == 1
+    capsys.readouterr()
+    assert _run(tmp_path, *sizes, "steps=120") == 2  # the default multiple would build other shapes
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "was made with other settings (model)" in err[0]
+    assert _run(tmp_path, *sizes, "model.field_multiple=1", "steps=120") == 0
+    assert "resuming" in capsys.readouterr().err
+
+
 def test_an_exported_agent_evaluates_as_its_run(tmp_path, capsys, monkeypatch):
     """``dreamer.export`` keeps the agent and drops what only a resume needs; the export evaluates to
     the run's returns, and the report says whether the encoder built for it is the run's."""
