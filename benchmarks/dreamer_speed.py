@@ -76,14 +76,17 @@ def update_flops(agent: Agent, batch: dict) -> float:
 
 def gemm_rate(dtype: torch.dtype, rounds: int = 10) -> float:
     """FLOP/s of this machine's dense product in ``dtype`` at the update's typical shape
-    (16384 × 736 × 736: D_1's hidden layer)."""
+    (16384 × 736 × 736: D_1's hidden layer): the fastest of ``rounds`` products, since the floor is
+    what the machine can do and a shared VM runs slower at times."""
     x, w = torch.randn(16384, 736, dtype=dtype), torch.randn(736, 736, dtype=dtype)
     for _ in range(2):
         torch.nn.functional.linear(x, w)
-    t0 = time.perf_counter()
+    best = float("inf")
     for _ in range(rounds):
+        t0 = time.perf_counter()
         torch.nn.functional.linear(x, w)
-    return 2 * 16384 * 736 * 736 * rounds / (time.perf_counter() - t0)
+        best = min(best, time.perf_counter() - t0)
+    return 2 * 16384 * 736 * 736 / best
 
 
 def one_update(agent: Agent, batch: dict) -> tuple[float, float]:
@@ -143,8 +146,7 @@ def main() -> int:
 
     args = arguments(__doc__, "dreamer_speed", rounds=5, extra=extra)
     cfg = recipe(args.recipe)
-    rates = {dtype: gemm_rate(dtype) for dtype in args.precisions}
-    rows = {}
+    rows, rates = {}, {}
     for dtype in args.precisions:
         contenders = {}
         for name, kind, symmetry in CONTENDERS:
@@ -152,8 +154,10 @@ def main() -> int:
             agent = Agent(kind, symmetry, cfg, rho_embed=resnet_embedding(kind, symmetry),
                           compute_dtype=dtype)
             contenders[name] = (agent, batch_for(agent))
+        before = gemm_rate(dtype)
         for name, (wm, ac) in time_updates(contenders, args.rounds).items():
             rows[name, dtype] = (wm, ac, update_flops(*contenders[name]))
+        rates[dtype] = max(before, gemm_rate(dtype))  # measured on either side of the updates
         del contenders
     peer = None
     if args.peer_python:
@@ -169,8 +173,8 @@ def main() -> int:
         "glibc keeps freed memory, as in training).",
         "",
         *precision_lines(args),
-        "Dense-product rate at 16384 × 736 × 736: " + ", ".join(
-            f"{label(d)} {r / 1e9:.0f} GFLOP/s" for d, r in rates.items()) + ".",
+        "Dense-product rate at 16384 × 736 × 736 (the fastest of 10 products before the updates and 10 "
+        "after): " + ", ".join(f"{label(d)} {r / 1e9:.0f} GFLOP/s" for d, r in rates.items()) + ".",
         "",
         "| model | precision | world model | actor-critic | total | GFLOP | floor | total / floor | "
         "/ Dreamer+ |",
