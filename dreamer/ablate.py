@@ -8,7 +8,9 @@ is one ordinary training run in ``<out>/runs/<arm>-s<seed>``, so rerunning the s
 interrupted runs (a finished one resumes at its end and stops at once). Every other ``key=value``
 goes to every run unchanged (the task, ``steps``, ``train_ratio`` …) and is checked before any run starts.
 ``parallel`` runs that many at once, splitting the CPU threads between them. ``run=false`` only
-tabulates what the runs have.
+tabulates what the runs have; ``reports=<folder> run=false`` tabulates the runs' reports instead
+(``<folder>/<arm>-s<seed>``, as ``python -m dreamer.report`` writes and ``results/`` commits them), so the
+table can be rebuilt on a machine where the runs' directories are gone.
 
 Writes ``<out>/ablation.md`` and ``ablation.csv``: per arm and seed the env steps reached, the
 evaluation return (policy mode) at the last evaluation, the mean training-episode return over
@@ -30,7 +32,7 @@ from cli import UserError
 from .config import AblateConfig
 from .launch import listed, run_all, train_args
 from .provenance import code_version, machine
-from .runs import read_metrics, read_sittings
+from .runs import read_run
 
 # The arms of the learning A/B, as changes to the paper's table 2 ("defaults": the defaults it began from).
 ARMS: dict[str, list[str]] = {
@@ -75,8 +77,11 @@ def parse(argv: list[str]) -> tuple[AblateConfig, dict, list[str]]:
     """The ablation's own settings (:class:`AblateConfig`, also as a dict of the arms, seeds and
     folder), and the ``dreamer.train`` overrides every run gets."""
     cfg, forwarded = cli.parse(argv, AblateConfig, required={"out": "<folder>"}, passthrough=True)
+    if cfg.reports and cfg.run:
+        raise UserError("reports= tabulates finished reports and trains nothing: give run=false with it")
     options = {"arms": listed("arms", cfg.arms, ARMS, "valid arms"), "seeds": listed("seeds", cfg.seeds),
                "out": Path(cfg.out)}
+    options["source"] = Path(cfg.reports) if cfg.reports else options["out"] / "runs"
     return cfg, options, forwarded
 
 
@@ -88,20 +93,19 @@ def commands(cfg: AblateConfig, options: dict, forwarded: list[str]) -> dict[tup
             for arm in options["arms"] for seed in options["seeds"]}
 
 
-def outcome(logdir: Path) -> dict | None:
-    """A run's figures: env steps reached, last evaluation, training return over the last 10k steps
-    and over every episode that ended after the prefill."""
+def outcome(folder: Path) -> dict | None:
+    """A run's figures, from its run directory or its report: env steps reached, last evaluation,
+    training return over the last 10k steps and over every episode that ended after the prefill."""
     try:
-        config, rows = read_metrics(logdir)
+        config, rows, sittings = read_run(folder)
     except UserError:
         return None
     reached = max((r["env_steps"] for r in rows), default=0)
-    evals = [r for r in rows if "eval/return" in r]
-    episodes = [(r["env_steps"], r["train/return"]) for r in rows if "train/return" in r]
+    evals = [r for r in rows if "eval_return" in r]
+    episodes = [(r["env_steps"], r["train_return"]) for r in rows if "train_return" in r]
     train = [ret for steps, ret in episodes if steps > reached - LAST]
     learning = [ret for steps, ret in episodes if steps > config.get("prefill", 0)]
-    sittings = read_sittings(logdir)
-    return {"env_steps": reached, "eval_return": evals[-1]["eval/return"] if evals else None,
+    return {"env_steps": reached, "eval_return": evals[-1]["eval_return"] if evals else None,
             "eval_at": evals[-1]["env_steps"] if evals else None,
             "train_return_last_10k": sum(train) / len(train) if train else None,
             "episodes_last_10k": len(train), "train_return_mean": _mean(learning),
@@ -167,19 +171,20 @@ def _fmt(x):
 
 def tabulate(options: dict) -> tuple[dict, dict]:
     """Writes the table, the rule's verdict and the curves; returns each run's figures and the verdict."""
-    out = options["out"]
-    results = {(arm, seed): outcome(out / "runs" / f"{arm}-s{seed}")
+    out, source = options["out"], options["source"]
+    kind, missing = ("runs", "not started") if source == out / "runs" else ("reports", "no report")
+    results = {(arm, seed): outcome(source / f"{arm}-s{seed}")
                for arm in options["arms"] for seed in options["seeds"]}
     done = {k: v for k, v in results.items() if v is not None}
     if not done:
-        raise UserError(f"no run in {out / 'runs'} has metrics yet")
+        raise UserError(f"no run in {source} has metrics yet")
     any_run = next(iter(done.values()))["config"]
     lines = [
         f"# Learning A/B on {any_run['task']}: {', '.join(options['arms'])}",
         "",
         f"Written {datetime.date.today().isoformat()} by `python -m dreamer.ablate` "
-        f"(commit {code_version()}) from "
-        f"the runs in `{out / 'runs'}`. Settings shared by every run: train ratio "
+        f"(commit {code_version()}) from the {kind} in `{source}`. "
+        f"Settings shared by every run: train ratio "
         f"{any_run['train_ratio']:g}, "
         f"{any_run['steps']} env steps planned, precision {any_run['precision']}, action repeat "
         f"{any_run['action_repeat']}, {any_run['eval_episodes']} evaluation episodes every "
@@ -198,7 +203,7 @@ def tabulate(options: dict) -> tuple[dict, dict]:
         per_seed = [(seed, results[arm, seed]) for seed in options["seeds"]]
         for seed, r in per_seed:
             if r is None:
-                lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | not started | | | |")
+                lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | {missing} | | | |")
                 continue
             lines.append(f"| {arm} | {' '.join(ARMS[arm]) or '–'} | {seed} | {r['env_steps']} | "
                          f"{_fmt(r['eval_return'])} | {_fmt(r['train_return_last_10k'])} | "
@@ -245,7 +250,7 @@ def _plot(options: dict, results: dict, path: Path) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), dpi=110, sharex=True)
     (ev, tr), (value, std) = axes
     # what the A/B is about besides the returns: how far the critic has come, and the policy's std
-    panels = {ev: "eval/return", tr: "train/return", value: "critic/value", std: "actor/std_mean"}
+    panels = {ev: "eval_return", tr: "train_return", value: "critic_value", std: "actor_std_mean"}
     for i, arm in enumerate(options["arms"]):
         for j, seed in enumerate(options["seeds"]):
             r = results[arm, seed]
@@ -275,8 +280,9 @@ def _plot(options: dict, results: dict, path: Path) -> None:
 def main(argv: list[str]) -> int:
     def run() -> dict:
         cfg, options, forwarded = parse(argv)
-        codes = run_all(commands(cfg, options, forwarded), cfg, options["out"],
-                        log=lambda m: print(m, file=sys.stderr))
+        todo = commands(cfg, options, forwarded)  # checked even where nothing runs: a bad key is an error
+        log = lambda m: print(m, file=sys.stderr)  # noqa: E731
+        codes = {} if cfg.reports else run_all(todo, cfg, options["out"], log=log)
         runs, rule = tabulate(options)
         return {"runs": runs, "rule": rule, "failed": [f"{a}-s{s}" for (a, s), c in codes.items() if c != 0]}
 

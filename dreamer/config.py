@@ -325,6 +325,7 @@ class AblateConfig(LaunchConfig):
     arms: str = "defaults"       # comma-separated names of dreamer.ablate.ARMS
     seeds: str = "0,1"           # comma-separated
     out: str = ""                # the A/B folder: runs/<arm>-s<seed>, ablation.md/.csv/.png
+    reports: str = ""            # tabulate <reports>/<arm>-s<seed> (dreamer.report) not <out>/runs; run=false
 
 
 @dataclass

@@ -6,6 +6,8 @@ Reads ``<logdir>/metrics.jsonl`` and writes, under ``out``:
 - ``train.csv``: env_steps, wall_s, return of every training episode;
 - ``updates.csv``: env_steps, wall_s and every logged update metric (losses, KLs, gradient norms, the
   policy's entropy, the return range S, the mean imagined λ-return) at each logging interval;
+- ``config.json``: the run's settings, as the run directory has them (what ``python -m dreamer.ablate
+  reports=…`` needs to tabulate a run from its report alone);
 - ``summary.json``: task, agent, train ratio, steps reached, the evaluation returns, training time
   per 10k env steps between consecutive evaluations, the date and machine, and the run's sittings
   (each start or resume: time, env steps, code commit, machine — from ``sittings.jsonl``);
@@ -26,7 +28,7 @@ from cli import UserError
 
 from .config import ReportConfig
 from .provenance import machine
-from .runs import read_metrics, read_sittings
+from .runs import REPORT_CSVS, column, read_metrics, read_sittings
 
 
 def summarise(config: dict, rows: list[dict]) -> dict:
@@ -61,15 +63,17 @@ def write(logdir: str | Path, out: str | Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     updates = [r for r in rows if "updates" in r]
     update_keys = sorted({k for r in updates for k in r} - {"env_steps", "wall_s"})
-    for name, key, columns in [("eval", "eval/return", ["eval/return", "eval/return_std"]),
-                               ("train", "train/return", ["train/return"]),
-                               ("updates", "updates", update_keys)]:
+    tables = {"eval": ("eval/return", ["eval/return", "eval/return_std"]),
+              "train": ("train/return", ["train/return"]), "updates": ("updates", update_keys)}
+    for name in REPORT_CSVS:
+        key, columns = tables[name]
         with open(out / f"{name}.csv", "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["env_steps", "wall_s", *(k.replace("/", "_") for k in columns)])
+            w.writerow(["env_steps", "wall_s", *map(column, columns)])
             for r in rows:
                 if key in r:
                     w.writerow([r["env_steps"], r.get("wall_s", ""), *(_round(r.get(k)) for k in columns)])
+    (out / "config.json").write_text(json.dumps(config, indent=1) + "\n")
     summary = {**summarise(config, rows), "sittings": read_sittings(logdir)}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     summary["plot"] = plot(summary, rows, out / "curve.png")

@@ -1,6 +1,8 @@
-"""Reading a run directory as ``dreamer.train`` leaves it: its settings, metrics and sittings."""
+"""Reading a run directory as ``dreamer.train`` leaves it — its settings, metrics and sittings — or the
+report ``python -m dreamer.report`` writes of it, the form in which runs are committed."""
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -24,6 +26,37 @@ def read_sittings(logdir: Path) -> list[dict]:
     """The starts and resumes of a run (``sittings.jsonl``: time, env steps, code commit, machine)."""
     path = logdir / "sittings.jsonl"
     return read_jsonl(path) if path.is_file() else []
+
+
+def column(key: str) -> str:
+    """A metric's name as a report's CSV column: ``eval/return`` → ``eval_return``."""
+    return key.replace("/", "_")
+
+
+REPORT_CSVS = ("eval", "train", "updates")
+
+
+def read_run(folder: Path) -> tuple[dict, list[dict], list[dict]]:
+    """A run's settings, metric rows (keyed by :func:`column` names) and sittings, from its run
+    directory or, where that is gone, from its report (``config.json``, ``summary.json`` and the CSVs)."""
+    if (folder / "metrics.jsonl").is_file():
+        config, rows = read_metrics(folder)
+        return config, [{column(k): v for k, v in r.items()} for r in rows], read_sittings(folder)
+    config, summary = folder / "config.json", folder / "summary.json"
+    if not config.is_file() or not summary.is_file():
+        raise UserError(f"{folder} is neither a run directory (metrics.jsonl, config.json) nor a run's "
+                        "report (config.json, summary.json: python -m dreamer.report)")
+    rows = []
+    for name in REPORT_CSVS:
+        if (path := folder / f"{name}.csv").is_file():
+            with open(path, newline="") as f:
+                rows += [{k: int(v) if k == "env_steps" else float(v) for k, v in r.items() if v != ""}
+                         for r in csv.DictReader(f)]
+    rows.sort(key=lambda r: r["env_steps"])  # stable: each CSV keeps its own order within a step
+    try:
+        return json.loads(config.read_text()), rows, json.loads(summary.read_text()).get("sittings", [])
+    except json.JSONDecodeError as e:
+        raise UserError(f"{folder}'s config.json or summary.json is not valid JSON ({e})") from None
 
 
 def encoder_sha(logdir: Path) -> str | None:

@@ -2,7 +2,9 @@
 import dataclasses
 import json
 
-from dreamer import ModelConfig, ablate
+import pytest
+
+from dreamer import ModelConfig, ablate, report
 from dreamer.config import RECIPES
 
 from test_train import TINY
@@ -31,6 +33,25 @@ def test_two_arms_train_resume_and_tabulate(tmp_path, capsys):
     assert "2 of 2 runs already finished" in capsys.readouterr().err
     logs = (out / "runs" / "defaults-s0" / "sittings.jsonl").read_text().splitlines()
     assert len(logs) == 1 and json.loads(logs[-1])["env_steps"] == 0
+
+    # the runs' reports alone (as results/ commits them) give the same table, at the reports' six digits
+    for run in ("defaults-s0", "paper_code-s0"):
+        assert report.main([f"logdir={out / 'runs' / run}", f"out={tmp_path / 'reports' / run}"]) == 0
+    capsys.readouterr()
+    again = tmp_path / "again"
+    assert ablate.main(["arms=defaults,paper_code,critic", "seeds=0", f"out={again}",
+                        f"reports={tmp_path / 'reports'}", "run=false"]) == 0
+    rebuilt = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rebuilt["runs"]["critic-s0"] is None and not (again / "runs").exists()
+    for run, figures in result["runs"].items():
+        for key, value in figures.items():
+            assert rebuilt["runs"][run][key] == pytest.approx(value, rel=1e-5, abs=1e-5), (run, key)
+    table = (again / "ablation.md").read_text()
+    assert f"the reports in `{tmp_path / 'reports'}`" in table
+    assert "| critic | " in table and "| 0 | no report |" in table
+    assert f"ψ {config['encoder_sha']}" in table
+    assert ablate.main([f"out={again}", f"reports={tmp_path / 'reports'}"]) == 2
+    assert "give run=false with it" in capsys.readouterr().err
 
 
 def test_bad_arms_or_keys_exit_2_before_any_run(tmp_path, capsys):

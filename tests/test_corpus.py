@@ -105,6 +105,9 @@ CASES = [
     ("audit zero samples", audit, ["task=cartpole_swingup", "samples=0"],
      "samples must be >= 1, got 0", None),
     ("ablate unknown arm", ablate, ["out={root}/ab", "arms=magic"], "valid arms: defaults", None),
+    ("ablate reports while training", ablate, ["out={root}/ab", "reports={root}"], "give run=false", None),
+    ("ablate reports with none", ablate, ["out={root}/ab", "reports={root}", "run=false"],
+     "has metrics yet", None),
 ]
 if not torch.cuda.is_available():
     CASES.append(("train cuda without cuda", train, ["device=cuda"],

@@ -145,6 +145,8 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert list(summary["training_s_per_10k_env_steps"]) == ["40-80"]
     assert summary["training_s_per_10k_env_steps"]["40-80"] > 0
     assert json.loads((tmp_path / "curve" / "summary.json").read_text())["task"] == "cartpole_swingup"
+    assert json.loads((tmp_path / "curve" / "config.json").read_text()) == \
+        json.loads((tmp_path / "run" / "config.json").read_text())  # the report alone can be tabulated
     assert [s["env_steps"] for s in summary["sittings"]] == [0]
     assert ((tmp_path / "curve" / "curve.png").is_file()
             == (summary["plot"] == str(tmp_path / "curve" / "curve.png")))
