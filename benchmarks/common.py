@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 from dreamer.provenance import machine  # noqa: F401 - shared with the training report
@@ -21,6 +22,29 @@ BF16_NOT_TIMED = (
     "2-core AMD EPYC, 2026-12-17: `benchmarks/results/amd-epyc/equinn_speed-bf16.md`). `--bf16 always` "
     "times it anyway."
 )
+
+
+ROWS = 16384  # the rows of an update's products: batch 16 × length 64 × 16 imagination steps, or 1024 × 16
+
+
+def product_rates(widths, dtype, rounds: int, pick) -> dict[int, float]:
+    """FLOP/s of the dense product (ROWS × k) @ (k × k) in ``dtype`` per width k, ``rounds`` rounds
+    taking every width in turn (so a shared VM's slow phase weighs on all alike), two warm-up products
+    each; ``pick`` reduces a width's times: ``min`` for what the machine can do (a floor),
+    ``statistics.median`` for its typical rate."""
+    import torch
+
+    operands = {k: (torch.randn(ROWS, k, dtype=dtype), torch.randn(k, k, dtype=dtype)) for k in widths}
+    for x, w in operands.values():
+        for _ in range(2):
+            torch.nn.functional.linear(x, w)
+    seconds = {k: [] for k in widths}
+    for _ in range(rounds):
+        for k, (x, w) in operands.items():
+            t0 = time.perf_counter()
+            torch.nn.functional.linear(x, w)
+            seconds[k].append(time.perf_counter() - t0)
+    return {k: 2 * ROWS * k * k / pick(s) for k, s in seconds.items()}
 
 
 def precision_lines(args: argparse.Namespace) -> list[str]:

@@ -37,7 +37,7 @@ from equinn.fourier import block_product_choices
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, precision_lines, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, machine, precision_lines, product_rates, write_report  # noqa: E402 - needs the sys.path entry above
 
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
@@ -78,15 +78,7 @@ def gemm_rate(dtype: torch.dtype, rounds: int = 10) -> float:
     """FLOP/s of this machine's dense product in ``dtype`` at the update's typical shape
     (16384 × 736 × 736: D_1's hidden layer): the fastest of ``rounds`` products, since the floor is
     what the machine can do and a shared VM runs slower at times."""
-    x, w = torch.randn(16384, 736, dtype=dtype), torch.randn(736, 736, dtype=dtype)
-    for _ in range(2):
-        torch.nn.functional.linear(x, w)
-    best = float("inf")
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        torch.nn.functional.linear(x, w)
-        best = min(best, time.perf_counter() - t0)
-    return 2 * 16384 * 736 * 736 / best
+    return product_rates([736], dtype, rounds, min)[736]
 
 
 def one_update(agent: Agent, batch: dict) -> tuple[float, float]:

@@ -4,9 +4,9 @@
 
 Two parts, float32:
 
-- the machine's dense product at 16384 × k × k for the widths an update meets (k = 362 and 724:
-  D_1's hidden fields and channels at the plain rounding; 368 and 736 at a multiple of 16; 512,
-  Dreamer+'s), rounds taking every width in turn;
+- the machine's dense product at 16384 × k × k (the median of 3 × rounds) for the widths an update
+  meets (k = 362 and 724: D_1's hidden fields and channels at the plain rounding; 368 and 736 at a
+  multiple of 16; 512, Dreamer+'s), rounds taking every width in turn;
 - the update of ``benchmarks/dreamer_speed.py`` (batch 16 × 64 of cached embeddings, default
   recipe) for EquiDreamer on D_1 — of the tasks' groups (D_1, D_2, C_4) the one whose size/√|G| is
   not a multiple of 16 — at ``model.field_multiple=1`` (the paper code's rounding) and at the
@@ -18,7 +18,6 @@ import dataclasses
 import datetime
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -29,30 +28,15 @@ from dreamer.provenance import code_version
 from groups import C
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, machine, product_rates, write_report  # noqa: E402 - needs the sys.path entry above
 from dreamer_speed import CARTPOLE, batch_for, resnet_embedding, time_updates  # noqa: E402
 
 WIDTHS = (362, 368, 512, 724, 736)
 
 
-def gemm_rates(rounds: int) -> dict[int, float]:
-    """Median GFLOP/s of (16384 × k) @ (k × k) per width k, rounds taking every width in turn."""
-    operands = {k: (torch.randn(16384, k), torch.randn(k, k)) for k in WIDTHS}
-    for x, w in operands.values():
-        x @ w
-    seconds = {k: [] for k in WIDTHS}
-    for _ in range(rounds):
-        for k, (x, w) in operands.items():
-            t0 = time.perf_counter()
-            for _ in range(3):
-                x @ w
-            seconds[k].append((time.perf_counter() - t0) / 3)
-    return {k: 2 * 16384 * k * k / statistics.median(s) / 1e9 for k, s in seconds.items()}
-
-
 def main() -> int:
     args = arguments(__doc__, "field_multiple", rounds=5)
-    rates = gemm_rates(3 * args.rounds)
+    rates = product_rates(WIDTHS, torch.float32, 3 * args.rounds, statistics.median)
     base = recipe(TrainConfig.recipe)
     plain = dataclasses.replace(base, field_multiple=1)
     cases = [("Dreamer+ (C_1, equal parameters)", "dreamer_plus", CARTPOLE, base)]
@@ -80,7 +64,7 @@ def main() -> int:
         "",
         "| k | GFLOP/s |",
         "|---|---|",
-        *[f"| {k} | {r:.0f} |" for k, r in rates.items()],
+        *[f"| {k} | {r / 1e9:.0f} |" for k, r in rates.items()],
         "",
         "One update:",
         "",

@@ -405,7 +405,8 @@ class _Choices:
 
     def __init__(self):
         self._memory: dict[str, bool] | None = None  # as stored: "signature|rows=…|dtype|device|mode"
-        self.known: dict[tuple, bool] = {}  # the same by key tuple, for the per-call lookup
+        self.known: dict[tuple, bool] = {}  # this process's lookups by key tuple, for the per-call lookup
+        self.used: dict[str, bool] = {}  # the same by stored name
 
     @staticmethod
     def _path():
@@ -436,7 +437,7 @@ class _Choices:
             f"{signature}|rows={rows}|{str(dtype).removeprefix('torch.')}|{device}"
             f"|{'train' if backward else 'forward'}{'|sequence' if sequence else ''}"
         )
-        self.known[key] = self._lookup(name, measure)
+        self.known[key] = self.used[name] = self._lookup(name, measure)
         return self.known[key]
 
     def _lookup(self, key: str, measure) -> bool:
@@ -462,6 +463,6 @@ _choices = _Choices()
 
 
 def block_product_choices() -> dict[str, bool]:
-    """The choices this process has made or loaded (layer shape, rows, dtype, device, mode and
-    whether in a sequence → Fourier?)."""
-    return dict(_choices._memory or {})
+    """The choices this process's layers have taken, measured or read from the cache (layer shape,
+    rows, dtype, device, mode and whether in a sequence → Fourier?) — not the cache's other entries."""
+    return dict(_choices.used)

@@ -275,6 +275,9 @@ def test_auto_takes_the_fourier_product_where_it_measured_faster(block_product, 
     monkeypatch.setattr(fourier, "_measure", lambda *a: pytest.fail("measured again"))
     layer(torch.randn(600, 32))
     assert len(calls) == 3
+    # what this process's layers took, not the whole cache it read
+    (used,) = fourier.block_product_choices().items()
+    assert choices[used[0]] == used[1] and len(choices) == 3
     monkeypatch.setattr(fourier, "_choices", fourier._Choices())  # a real measurement draws from a
     monkeypatch.setattr(fourier, "_measure", original_measure)     # forked generator: the same stream
     monkeypatch.setenv("EQUINN_CACHE", str(tmp_path / "fresh"))    # as a run that reads the choice
