@@ -1,6 +1,6 @@
 """What rounding the equivariant field counts to a multiple saves, measured within one run.
 
-    python benchmarks/field_multiple.py [--rounds 5]   # writes benchmarks/results/field_multiple.md (--out to choose)
+    python benchmarks/field_multiple.py [--rounds 5] [--out PATH]  # default results/field_multiple.md
 
 Two parts, float32:
 

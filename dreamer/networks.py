@@ -5,6 +5,12 @@ import torch
 from torch import nn
 
 
+# The convolutions keep their maps and weights channels-last (B, H, W, C in memory): oneDNN's
+# convolutions run faster so on CPU, and the channel norm's permute is then free
+# (benchmarks/conv_layout.py measures both layouts).
+CONV_LAYOUT = torch.channels_last
+
+
 class _ChannelNorm(nn.LayerNorm):
     """LayerNorm over the channels of a (B, C, H, W) map, as DreamerV3 normalises its conv layers."""
 
@@ -28,11 +34,11 @@ class ConvEncoder(nn.Module):
         for i in range(_stages(size)):
             layers += [nn.Conv2d(c, depth * 2**i, 4, 2, 1, bias=False), _ChannelNorm(depth * 2**i), nn.SiLU()]
             c = depth * 2**i
-        self.net = nn.Sequential(*layers, nn.Flatten())
+        self.net = nn.Sequential(*layers, nn.Flatten()).to(memory_format=CONV_LAYOUT)
         self.out_dim = c * 4 * 4
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        return self.net(image)
+        return self.net(image.contiguous(memory_format=CONV_LAYOUT))
 
 
 class ConvDecoder(nn.Module):
@@ -54,7 +60,7 @@ class ConvDecoder(nn.Module):
             ]
             c = depth * 2**i
         layers.append(nn.ConvTranspose2d(c, channels, 4, 2, 1))
-        self.net = nn.Sequential(*layers)
+        self.net = nn.Sequential(*layers).to(memory_format=CONV_LAYOUT)
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
-        return self.net(self.project(feat).view(-1, self.top, 4, 4))
+        return self.net(self.project(feat).view(-1, self.top, 4, 4).contiguous(memory_format=CONV_LAYOUT))
