@@ -209,6 +209,9 @@ class TrainConfig:
     steps: int = 100_000         # environment steps (action repeat included), the DMC benchmarks' unit
     action_repeat: Optional[int] = None  # None: the task's own (DMC 2, manipulation 1)
     prefill: int = 5_000         # environment steps of uniformly random actions before training
+    # share of the prefill's episodes acted by the task's scripted expert instead (manipulation tasks;
+    # 0: all random, the setting of every headline number)
+    prefill_expert: float = 0.0
     train_ratio: float = 512.0   # replayed steps per agent step (DreamerV3's name and default for DMC)
     batch: int = 16              # sequences per update (table 2)
     length: int = 64             # steps per sequence (table 2)
@@ -249,6 +252,11 @@ class TrainConfig:
             raise cli.UserError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         cli.at_least(self, 1, ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every",
                                "log_every", "action_repeat", "max_nonfinite"))
+        if not 0.0 <= self.prefill_expert <= 1.0:
+            raise cli.UserError(f"prefill_expert is a share of episodes in [0, 1], got {self.prefill_expert}")
+        if self.prefill_expert and self.task not in envs.expert_tasks():
+            raise cli.UserError(f"prefill_expert needs a task with a scripted expert "
+                                f"({', '.join(envs.expert_tasks())}), got task {self.task!r}")
 
     def resolved(self) -> "TrainConfig":
         """This config with ``action_repeat`` set to the task's own where it is None."""

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 import cli
+import envs
 from cli import UserError
 
 from . import checkpoint
@@ -122,20 +123,27 @@ class Trainer:
 
         def new_episode():
             actor.reset()
-            return env.reset(seed=cfg.seed * 100_000 + counters["episodes"])[0], 0.0, False, True, 0.0
+            seed = cfg.seed * 100_000 + counters["episodes"]
+            obs = env.reset(seed=seed)[0]
+            # drawn only where experts are asked for, so that other runs keep their random stream
+            expert = envs.expert(cfg.task, env, seed) if (
+                cfg.prefill_expert and counters["env_steps"] < cfg.prefill
+                and self.rng.random() < cfg.prefill_expert) else None
+            return obs, 0.0, False, True, 0.0, expert
 
         def end_episode(obs, action, reward, terminated):
             replay.add({**session.observe(obs), "action": action, "reward": reward,
                         "cont": 0.0 if terminated else 1.0, "is_first": False})
             counters["episodes"] += 1
 
-        obs, reward, terminated, first, episode_return = new_episode()
+        obs, reward, terminated, first, episode_return, expert = new_episode()
         while counters["env_steps"] < cfg.steps:  # alg. 1
             x = session.observe(obs)  # the encoder's only run on this observation
             replay.add({**x, "action": actor.prev_action, "reward": reward,
                         "cont": 0.0 if terminated else 1.0, "is_first": first})
             if counters["env_steps"] < cfg.prefill:
-                action = actor.prev_action = self.rng.uniform(-1, 1, session.action_dim).astype(np.float32)
+                action = self.rng.uniform(-1, 1, session.action_dim) if expert is None else expert()
+                action = actor.prev_action = np.asarray(action, np.float32)
             else:
                 agent.eval()
                 action = actor(x, first, explore=True)
@@ -148,7 +156,7 @@ class Trainer:
                 end_episode(obs, action, reward, terminated)
                 last["train/return"] = episode_return
                 self.logger.write(steps, {"train/return": episode_return})
-                obs, reward, terminated, first, episode_return = new_episode()
+                obs, reward, terminated, first, episode_return, expert = new_episode()
             if steps >= cfg.prefill and len(replay) >= cfg.length:
                 agent.train()
                 for _ in range(ratio(counters)):
@@ -157,7 +165,7 @@ class Trainer:
                 if not first:  # the training episode ends here, as at a time limit
                     end_episode(obs, action, reward, terminated)
                 last["eval/return"] = self.evaluate(steps)
-                obs, reward, terminated, first, episode_return = new_episode()
+                obs, reward, terminated, first, episode_return, expert = new_episode()
             if log_due(steps) and metrics:
                 self.log(steps, metrics)
             if save_due(steps):

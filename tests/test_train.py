@@ -67,6 +67,27 @@ def test_manipulation_task_trains_on_depth_and_gripper_pose(tmp_path, agent, cap
                     and f["image"].max() > 0)
 
 
+def test_prefill_episodes_acted_by_the_scripted_expert(tmp_path):
+    """prefill_expert=1: every prefill episode is acted by the task's scripted expert, seeded as the
+    episode, so the replay holds exactly the actions that expert gives on an env reset with that seed."""
+    import envs
+
+    assert _run(tmp_path, "task=block_pulling", "steps=24", "prefill=24", "action_repeat=null",
+                "prefill_expert=1.0", "checkpoint_every=30", "log_every=20") == 0
+    with np.load(next((tmp_path / "run" / "replay").glob("*.npz"))) as f:
+        stored, first = f["action"][:11], f["is_first"][:11]
+    assert first[0] and not first[1:].any() and not stored[0].any()  # row t holds a_{t−1}
+    env = envs.make("block_pulling")
+    env.reset(seed=0)  # episode 0 of seed 0
+    expert, expected = envs.expert("block_pulling", env, 0), []
+    for _ in range(10):
+        expected.append(np.asarray(expert(), np.float32))
+        env.step(expected[-1])
+    env.close()
+    assert np.abs(np.stack(expected)).max() > 0.1  # the expert moves: not the zero action
+    np.testing.assert_array_equal(stored[1:], np.stack(expected))
+
+
 def test_eval_videos_and_report(tmp_path, capsys):
     import csv
 

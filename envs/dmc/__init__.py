@@ -28,6 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 OPTIONS = ("action_repeat", "image_size", "exact_symmetry", "render_mode")
 ACTION_REPEAT = 2  # control steps per agent step, as DreamerV3 and DrQ-v2 on these tasks
+EXPERTS: tuple[str, ...] = ()  # no scripted experts for the control tasks
 MAX_RETURN = 1000.0  # rewards in [0, 1] for 1000 control steps: scores are return / MAX_RETURN
 
 

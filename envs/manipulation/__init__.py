@@ -22,6 +22,7 @@ from cli import UserError
 TASKS = ("block_pulling", "block_pulling_pomdp", "drawer_opening")
 OPTIONS = ("image_size", "max_steps", "action_repeat")
 ACTION_REPEAT = 1  # each action is one gripper move (BulletArm)
+EXPERTS = TASKS  # every task has a scripted expert (:mod:`envs.manipulation.experts`)
 MAX_RETURN = 1.0  # reward 1 on success, which ends the episode: the return is the success
 
 
@@ -58,7 +59,14 @@ def audit(task: str, samples: int, seed: int, steps: int) -> list[dict[str, obje
     return run(task, samples, seed, steps)
 
 
+def expert(env, seed: int | None = None):
+    """The scripted expert of ``env``'s episode, after its reset: a callable giving the next action."""
+    from . import experts
+
+    return experts.make(env, seed)
+
+
 for _task in TASKS:
     gym.register(f"EquiDreamer/{_task}-v0", entry_point="envs.manipulation:make", kwargs={"task": _task})
 
-__all__ = ["TASKS", "OPTIONS", "make", "audit"]
+__all__ = ["TASKS", "EXPERTS", "OPTIONS", "make", "expert", "audit"]
