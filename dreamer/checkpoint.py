@@ -24,7 +24,8 @@ CHECKPOINT = "checkpoint.pt"
 WEIGHTS = "weights.pt"  # the agent alone, as dreamer.export writes it; loaded by the same load()
 FORMAT = 3
 # the settings a checkpoint must share with the command that resumes it
-COMPARED = ("task", "agent", "action_repeat", "model", "encoder", "batch", "length", "capacity")
+COMPARED = ("task", "agent", "action_repeat", "exact_symmetry", "model", "encoder", "batch", "length",
+            "capacity")
 # format 1 → 2: the RSSM's GRU input and posterior layers took the names of what they compute
 RENAMED = {".rssm.img_in_": ".rssm.gru_in_", ".rssm.post_": ".rssm.posterior_"}
 

@@ -212,6 +212,9 @@ class TrainConfig:
     # share of the prefill's episodes acted by the task's scripted expert instead (manipulation tasks;
     # 0: all random, the setting of every headline number)
     prefill_expert: float = 0.0
+    # DMC tasks: frames rendered exactly symmetric (envs.dmc.render) instead of the benchmark's look,
+    # whose floor and lighting break the symmetry by a few grey levels
+    exact_symmetry: bool = False
     train_ratio: float = 512.0   # replayed steps per agent step (DreamerV3's name and default for DMC)
     batch: int = 16              # sequences per update (table 2)
     length: int = 64             # steps per sequence (table 2)
@@ -254,6 +257,9 @@ class TrainConfig:
                                "log_every", "action_repeat", "max_nonfinite"))
         if not 0.0 <= self.prefill_expert <= 1.0:
             raise cli.UserError(f"prefill_expert is a share of episodes in [0, 1], got {self.prefill_expert}")
+        if self.exact_symmetry and "exact_symmetry" not in envs.family(self.task).OPTIONS:
+            raise cli.UserError(f"exact_symmetry is an option of the DMC tasks, not of {self.task!r} "
+                                "(the manipulation tasks' frames are exactly symmetric already)")
         if self.prefill_expert and self.task not in envs.expert_tasks():
             raise cli.UserError(f"prefill_expert needs a task with a scripted expert "
                                 f"({', '.join(envs.expert_tasks())}), got task {self.task!r}")
@@ -265,6 +271,11 @@ class TrainConfig:
         import envs
 
         return dataclasses.replace(self, action_repeat=envs.default_action_repeat(self.task))
+
+    def env_options(self) -> dict:
+        """The options ``envs.make`` builds this run's environment with."""
+        look = {"exact_symmetry": True} if self.exact_symmetry else {}  # an option of the DMC tasks only
+        return {"action_repeat": self.action_repeat, **look}
 
     @staticmethod
     def from_dict(d: dict) -> "TrainConfig":

@@ -146,7 +146,8 @@ def _build_encoder(cfg: EncoderConfig, group: Group, task: str | None, env, log)
     if source == "in_domain":
         if task is None:
             raise ValueError("the in-domain encoder needs a task")
-        path = pretrain_encoder.cache_path(cfg, task)
+        exact = env is not None and getattr(env.unwrapped, "exact_symmetry", False)  # the frames it learns
+        path = pretrain_encoder.cache_path(cfg, task, exact)
         if not path.is_file():
             pretrain_encoder.pretrain(task, cfg, path, env=env, log=log)
         net.load_state_dict(load_resnet_weights(path))

@@ -37,9 +37,11 @@ from .resnet import ResNet18, Upsampled
 from .storage import atomic_write
 
 
-def cache_path(cfg: EncoderConfig, task: str) -> Path:
-    """Where the in-domain encoder of ``task`` made with ``cfg``'s pretraining settings is cached."""
-    settings = json.dumps({"task": task, **cfg.pretrain_settings()}, sort_keys=True)
+def cache_path(cfg: EncoderConfig, task: str, exact_symmetry: bool = False) -> Path:
+    """Where the in-domain encoder of ``task`` made with ``cfg``'s pretraining settings is cached
+    (``exact_symmetry``: pretrained on the task's exactly symmetric frames, a key of its own)."""
+    look = {"exact_symmetry": True} if exact_symmetry else {}  # the benchmark's look keeps its old keys
+    settings = json.dumps({"task": task, **look, **cfg.pretrain_settings()}, sort_keys=True)
     digest = hashlib.sha1(settings.encode()).hexdigest()[:10]
     return Path(cfg.cache_dir).expanduser() / f"{task}-{digest}.pt"
 

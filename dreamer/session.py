@@ -28,7 +28,7 @@ class Session:
         cfg = cfg.resolved()
         self.cfg, self.device = cfg, device
         self.compute_dtype = resolve_precision(cfg.precision, device)
-        self.env = envs.make(cfg.task, action_repeat=cfg.action_repeat)
+        self.env = envs.make(cfg.task, **cfg.env_options())
         try:
             declared = self.env.unwrapped.symmetry
             self.layout = ObservationLayout.of(self.env.observation_space)

@@ -108,6 +108,8 @@ CASES = [
      "prefill_expert is a share of episodes in [0, 1], got 1.5", None),
     ("train expert on a task without one", train, ["prefill_expert=0.5"],
      "prefill_expert needs a task with a scripted expert (block_pulling, block_pulling_pomdp", None),
+    ("train exact symmetry off DMC", train, ["task=block_pulling", "exact_symmetry=true"],
+     "exact_symmetry is an option of the DMC tasks, not of 'block_pulling'", None),
     ("ablate unknown arm", ablate, ["out={root}/ab", "arms=magic"], "valid arms: defaults", None),
     ("ablate reports while training", ablate, ["out={root}/ab", "reports={root}"], "give run=false", None),
     ("ablate reports with none", ablate, ["out={root}/ab", "reports={root}", "run=false"],

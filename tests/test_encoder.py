@@ -170,6 +170,9 @@ def test_pretraining_frames_from_drawn_states(capsys):
     # the default source keeps the cache key earlier encoders were stored under
     assert "pretrain_source" not in EncoderConfig().pretrain_settings()
     assert cache_path(EncoderConfig(pretrain_source="states"), "t") != cache_path(EncoderConfig(), "t")
+    # exactly symmetric frames are another pretraining set; the benchmark's look keeps its keys
+    assert cache_path(EncoderConfig(), "t", exact_symmetry=True) != cache_path(EncoderConfig(), "t")
+    assert cache_path(EncoderConfig(), "t", exact_symmetry=False) == cache_path(EncoderConfig(), "t")
     assert pretrain_encoder.main(["task=block_pulling", "source=states"]) == 2
     assert "use pretrain_source=policy" in capsys.readouterr().err
     with pytest.raises(ValueError, match="valid: policy, states"):

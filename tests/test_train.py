@@ -88,6 +88,28 @@ def test_prefill_episodes_acted_by_the_scripted_expert(tmp_path):
     np.testing.assert_array_equal(stored[1:], np.stack(expected))
 
 
+def test_exact_symmetry_frames_from_the_command_line(tmp_path, capsys):
+    """exact_symmetry=true trains on the task's exactly symmetric frames (the env option), and a
+    checkpoint made with the benchmark's look does not resume with the other."""
+    import envs
+    from dreamer.session import Session
+
+    cfg = train.parse([*TINY, "task=cartpole_swingup", "exact_symmetry=true"])
+    session = Session(cfg, torch.device("cpu"))
+    reference = envs.make("cartpole_swingup", action_repeat=4, exact_symmetry=True)
+    try:
+        got, want = session.env.reset(seed=3)[0]["image"], reference.reset(seed=3)[0]["image"]
+        assert session.env.unwrapped.exact_symmetry and np.array_equal(got, want)
+        plain = envs.make("cartpole_swingup", action_repeat=4).reset(seed=3)[0]["image"]
+        assert not np.array_equal(got, plain)
+    finally:
+        session.close()
+        reference.close()
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80") == 0
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=160", "exact_symmetry=true") == 2
+    assert "other settings (exact_symmetry)" in capsys.readouterr().err
+
+
 def test_eval_videos_and_report(tmp_path, capsys):
     import csv
 

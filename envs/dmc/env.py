@@ -59,6 +59,7 @@ class DMCEnv(gym.Env):
         self.observation_space = gym.spaces.Dict(
             {"image": gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8)}
         )
+        self.exact_symmetry = exact_symmetry  # whether the frames are rendered exactly symmetric
         self._render = PixelRenderer(self.physics, image_size, exact_symmetry)
         self.env_steps = self.agent_steps = 0
 
