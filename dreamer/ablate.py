@@ -8,9 +8,10 @@ is one ordinary training run in ``<out>/runs/<arm>-s<seed>``, so rerunning the s
 interrupted runs (a finished one resumes at its end and stops at once). Every other ``key=value``
 goes to every run unchanged (the task, ``steps``, ``train_ratio`` …) and is checked before any run starts.
 ``parallel`` runs that many at once, splitting the CPU threads between them. ``run=false`` only
-tabulates what the runs have; ``reports=<folder> run=false`` tabulates the runs' reports instead
-(``<folder>/<arm>-s<seed>``, as ``python -m dreamer.report`` writes and ``results/`` commits them), so the
-table can be rebuilt on a machine where the runs' directories are gone.
+tabulates what the runs have. ``reports=<folder>`` (what ``results/`` commits) reports every run into
+``<folder>/<arm>-s<seed>`` (``python -m dreamer.report``; a report that reached further than the
+run is kept) and builds the table from the reports, so runs whose directories are gone — on
+another machine, in an earlier session — still count.
 
 Writes ``<out>/ablation.md`` and ``ablation.csv``: per arm and seed the env steps reached, the
 evaluation return (policy mode) at the last evaluation, the mean training-episode return over
@@ -29,6 +30,7 @@ from pathlib import Path
 import cli
 from cli import UserError
 
+from . import report
 from .config import AblateConfig
 from .launch import listed, run_all, train_args
 from .provenance import code_version, machine
@@ -77,8 +79,6 @@ def parse(argv: list[str]) -> tuple[AblateConfig, dict, list[str]]:
     """The ablation's own settings (:class:`AblateConfig`, also as a dict of the arms, seeds and
     folder), and the ``dreamer.train`` overrides every run gets."""
     cfg, forwarded = cli.parse(argv, AblateConfig, required={"out": "<folder>"}, passthrough=True)
-    if cfg.reports and cfg.run:
-        raise UserError("reports= tabulates finished reports and trains nothing: give run=false with it")
     options = {"arms": listed("arms", cfg.arms, ARMS, "valid arms"), "seeds": listed("seeds", cfg.seeds),
                "out": Path(cfg.out)}
     options["source"] = Path(cfg.reports) if cfg.reports else options["out"] / "runs"
@@ -112,6 +112,20 @@ def outcome(folder: Path) -> dict | None:
             "code": sorted({s.get("code") or "?" for s in sittings}),
             "machine": sorted({s["machine"] for s in sittings}),
             "started": sittings[0]["started"] if sittings else None, "config": config, "rows": rows}
+
+
+def refresh_reports(options: dict, log) -> None:
+    """Each run of ``<out>/runs`` that has metrics, reported into the reports folder — unless the
+    report there reached further (a run restarted from zero must not shorten a committed report)."""
+    for arm in options["arms"]:
+        for seed in options["seeds"]:
+            run, kept = options["out"] / "runs" / f"{arm}-s{seed}", options["source"] / f"{arm}-s{seed}"
+            if (ran := outcome(run)) is None:
+                continue
+            if (old := outcome(kept)) is not None and old["env_steps"] > ran["env_steps"]:
+                log(f"kept {kept}: it reached {old['env_steps']} env steps, the run {ran['env_steps']}")
+                continue
+            report.write(run, kept)
 
 
 def _finished(runs: list[dict | None]) -> bool:
@@ -282,7 +296,9 @@ def main(argv: list[str]) -> int:
         cfg, options, forwarded = parse(argv)
         todo = commands(cfg, options, forwarded)  # checked even where nothing runs: a bad key is an error
         log = lambda m: print(m, file=sys.stderr)  # noqa: E731
-        codes = {} if cfg.reports else run_all(todo, cfg, options["out"], log=log)
+        codes = run_all(todo, cfg, options["out"], log=log)
+        if cfg.reports:
+            refresh_reports(options, log)
         runs, rule = tabulate(options)
         return {"runs": runs, "rule": rule, "failed": [f"{a}-s{s}" for (a, s), c in codes.items() if c != 0]}
 

@@ -344,7 +344,7 @@ class AblateConfig(LaunchConfig):
     arms: str = "defaults"       # comma-separated names of dreamer.ablate.ARMS
     seeds: str = "0,1"           # comma-separated
     out: str = ""                # the A/B folder: runs/<arm>-s<seed>, ablation.md/.csv/.png
-    reports: str = ""            # tabulate <reports>/<arm>-s<seed> (dreamer.report) not <out>/runs; run=false
+    reports: str = ""            # report the runs into <reports>/<arm>-s<seed>, tabulate from there
 
 
 @dataclass

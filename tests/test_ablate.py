@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from dreamer import ModelConfig, ablate, report
+from dreamer import ModelConfig, ablate
 from dreamer.config import RECIPES
 
 from test_train import TINY
@@ -34,24 +34,34 @@ def test_two_arms_train_resume_and_tabulate(tmp_path, capsys):
     logs = (out / "runs" / "defaults-s0" / "sittings.jsonl").read_text().splitlines()
     assert len(logs) == 1 and json.loads(logs[-1])["env_steps"] == 0
 
-    # the runs' reports alone (as results/ commits them) give the same table, at the reports' six digits
-    for run in ("defaults-s0", "paper_code-s0"):
-        assert report.main([f"logdir={out / 'runs' / run}", f"out={tmp_path / 'reports' / run}"]) == 0
+    # reports= reports every run (as results/ commits them) and tabulates the reports: the same
+    # figures, at the reports' six significant digits, and on a machine that has none of the runs
+    reports = tmp_path / "reports"
+    assert ablate.main([*args[:3], f"reports={reports}", "run=false"]) == 0
+    assert json.loads((reports / "paper_code-s0" / "config.json").read_text()) == config
     capsys.readouterr()
     again = tmp_path / "again"
-    assert ablate.main(["arms=defaults,paper_code,critic", "seeds=0", f"out={again}",
-                        f"reports={tmp_path / 'reports'}", "run=false"]) == 0
+    assert ablate.main(["arms=defaults,paper_code,critic", "seeds=0", f"out={again}", f"reports={reports}",
+                        "run=false"]) == 0
     rebuilt = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rebuilt["runs"]["critic-s0"] is None and not (again / "runs").exists()
     for run, figures in result["runs"].items():
         for key, value in figures.items():
             assert rebuilt["runs"][run][key] == pytest.approx(value, rel=1e-5, abs=1e-5), (run, key)
     table = (again / "ablation.md").read_text()
-    assert f"the reports in `{tmp_path / 'reports'}`" in table
+    assert f"the reports in `{reports}`" in table
     assert "| critic | " in table and "| 0 | no report |" in table
     assert f"ψ {config['encoder_sha']}" in table
-    assert ablate.main([f"out={again}", f"reports={tmp_path / 'reports'}"]) == 2
-    assert "give run=false with it" in capsys.readouterr().err
+    # a run restarted elsewhere, shorter than its report, leaves the report as it is
+    short = tmp_path / "short" / "runs" / "defaults-s0"
+    short.mkdir(parents=True)
+    (short / "config.json").write_text((out / "runs" / "defaults-s0" / "config.json").read_text())
+    rows = (out / "runs" / "defaults-s0" / "metrics.jsonl").read_text().splitlines()
+    (short / "metrics.jsonl").write_text("".join(r + "\n" for r in rows if json.loads(r)["env_steps"] <= 80))
+    assert ablate.main(["arms=defaults", "seeds=0", f"out={tmp_path / 'short'}", f"reports={reports}",
+                        "run=false"]) == 0
+    assert f"kept {reports / 'defaults-s0'}: it reached 160 env steps, the run 80" in capsys.readouterr().err
+    assert json.loads((reports / "defaults-s0" / "summary.json").read_text())["env_steps_reached"] == 160
 
 
 def test_bad_arms_or_keys_exit_2_before_any_run(tmp_path, capsys):

@@ -111,7 +111,6 @@ CASES = [
     ("train exact symmetry off DMC", train, ["task=block_pulling", "exact_symmetry=true"],
      "exact_symmetry is an option of the DMC tasks, not of 'block_pulling'", None),
     ("ablate unknown arm", ablate, ["out={root}/ab", "arms=magic"], "valid arms: defaults", None),
-    ("ablate reports while training", ablate, ["out={root}/ab", "reports={root}"], "give run=false", None),
     ("ablate reports with none", ablate, ["out={root}/ab", "reports={root}", "run=false"],
      "has metrics yet", None),
 ]
