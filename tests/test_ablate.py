@@ -46,8 +46,10 @@ def test_two_arms_train_resume_and_tabulate(tmp_path, capsys):
     rebuilt = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rebuilt["runs"]["critic-s0"] is None and not (again / "runs").exists()
     for run, figures in result["runs"].items():
-        for key, value in figures.items():
-            assert rebuilt["runs"][run][key] == pytest.approx(value, rel=1e-5, abs=1e-5), (run, key)
+        for key, value in figures.items():  # None (no training episode ended in so short a run) stays None
+            got = rebuilt["runs"][run][key]
+            close = got is None if value is None else got == pytest.approx(value, rel=1e-5, abs=1e-5)
+            assert close, (run, key, got, value)
     table = (again / "ablation.md").read_text()
     assert f"the reports in `{reports}`" in table
     assert "| critic | " in table and "| 0 | no report |" in table
