@@ -2,10 +2,25 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
-from dreamer.provenance import machine  # noqa: F401 - shared with the training report
+from dreamer.provenance import code_version, machine
+
+
+def provenance(*details: str) -> str:
+    """The line every report opens with: the machine (with ``details``: threads, torch, …), the
+    commit and the command that wrote it, as this process was started."""
+    command = " ".join([f"python benchmarks/{Path(sys.argv[0]).name}", *sys.argv[1:]])
+    return f"Machine: {machine(*details)}. Code: {code_version()}. Command: `{command}`"
+
+
+def torch_details() -> tuple[str, str]:
+    """The threads and torch build a timing ran with."""
+    import torch
+
+    return f"{torch.get_num_threads()} threads", f"torch {torch.__version__}"
 
 
 def write_report(text: str, path: Path) -> None:

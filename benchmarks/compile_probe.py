@@ -29,12 +29,11 @@ from torch import nn
 
 from dreamer import Agent
 from dreamer.config import recipe
-from dreamer.provenance import code_version
 from dreamer.rssm import State
 from dreamer.runtime import autocast
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, precision_lines, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, precision_lines, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 from dreamer_speed import CARTPOLE, batch_for, label, resnet_embedding  # noqa: E402
 
 
@@ -111,8 +110,7 @@ def main() -> int:
     lines = [
         f"# torch.compile on the update's loops (exported layers) — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Code: {code_version()}. Command: `python benchmarks/compile_probe.py {' '.join(sys.argv[1:])}` "
+        f"{provenance(*torch_details())} "
         "(medians; D_1 cartpole sizes, recipe paper_table2).",
         "",
         *precision_lines(args),

@@ -20,10 +20,9 @@ import torch
 
 from dreamer import Agent, networks
 from dreamer.config import TrainConfig, recipe
-from dreamer.provenance import code_version
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 from dreamer_speed import CARTPOLE, batch_for, resnet_embedding  # noqa: E402
 
 KINDS = {"DreamerV3 (image reconstruction)": "dreamerv3", "EquiDreamer-SwAV, D_1": "equidreamer_swav"}
@@ -52,8 +51,7 @@ def main() -> int:
     lines = [
         f"# Convolutions channels-last — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Code: {code_version()}. Command: `python benchmarks/conv_layout.py {' '.join(sys.argv[1:])}` "
+        f"{provenance(*torch_details())} "
         f"(medians of {args.rounds} rounds after one warm-up; float32; recipe {TrainConfig.recipe}; "
         "batch 16 × 64 frames of 64 × 64).",
         "",

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from dm_control import suite  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from common import provenance, write_report  # noqa: E402
 
 import envs.dmc as dmc  # noqa: E402
 import envs.dmc.render  # noqa: E402
@@ -188,9 +188,7 @@ def main() -> int:
     lines = [
         f"# DMC environments: speed and pixel fidelity — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{os.cpu_count()} cores', 'MUJOCO_GL=' + os.environ['MUJOCO_GL'])}. "
-        f"Command: `python benchmarks/dmc_speed.py --rounds {args.rounds} "
-        f"--agent-steps {args.agent_steps} --samples {args.samples} --shadow-size {args.shadow_size}`.",
+        f"{provenance(f'{os.cpu_count()} cores', 'MUJOCO_GL=' + os.environ['MUJOCO_GL'])}.",
         "",
         f"Env steps/s with action repeat {REPEAT} and one 64×64 frame per agent step "
         f"(median of {args.rounds} rounds "

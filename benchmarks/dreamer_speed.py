@@ -30,14 +30,13 @@ import torch
 
 from dreamer import AGENTS, Agent
 from dreamer.config import RECIPES, TrainConfig, recipe
-from dreamer.provenance import code_version
 from dreamer.resnet import ResNet18
 from envs.symmetry import Symmetry
 from equinn.fourier import block_product_choices
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, precision_lines, product_rates, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, precision_lines, product_rates, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
@@ -158,8 +157,7 @@ def main() -> int:
     lines = [
         f"# EquiDreamer update cost — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Code: {code_version()}. Command: `python benchmarks/dreamer_speed.py {' '.join(sys.argv[1:])}` "
+        f"{provenance(*torch_details())} "
         f"(medians of rounds that take every model in turn; recipe {args.recipe}; batch 16 × 64, "
         "imagination 15 steps from 1024 states; "
         "glibc keeps freed memory, as in training).",

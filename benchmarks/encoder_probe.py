@@ -31,7 +31,7 @@ from dreamer.encoder import build_encoder, imagenet_weights
 from groups import D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 
 # physical variables per task, from (physics state [qpos, qvel, act], info)
 VARIABLES = {
@@ -113,8 +113,7 @@ def main() -> int:
                "in_domain (drawn states)": EncoderConfig(weights="in_domain", pretrain_source="states"),
                "random": EncoderConfig(weights="random")}
     lines = [f"# Encoder probe — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-             f"Command: `python benchmarks/encoder_probe.py --frames {args.frames}`.",
+             f"{provenance(*torch_details())}.",
              f"Fit on {40 * args.frames} frames (episodes of seeds 0–39), "
              f"R² on {20 * args.frames} held-out frames "
              "(seeds 1000–1019).",

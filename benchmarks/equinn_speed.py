@@ -20,7 +20,7 @@ from equinn import EquivariantGRUCell, EquivariantLinear, expand_once
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, precision_lines, write_report  # noqa: E402
+from common import arguments, precision_lines, provenance, torch_details, write_report  # noqa: E402
 
 
 def paired(a, b, rounds: int, warmup: int = 3):
@@ -152,8 +152,7 @@ def main():
     lines = [
         f"# equinn speed — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Command: `python benchmarks/equinn_speed.py {' '.join(sys.argv[1:])}`.",
+        f"{provenance(*torch_details())}.",
         "",
         "| layer | equivariant | plain torch | ratio | target |",
         "|---|---|---|---|---|",

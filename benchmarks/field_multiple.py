@@ -24,11 +24,10 @@ import torch
 
 from dreamer import Agent
 from dreamer.config import TrainConfig, recipe, regular_fields
-from dreamer.provenance import code_version
 from groups import C
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, product_rates, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, product_rates, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 from dreamer_speed import CARTPOLE, batch_for, resnet_embedding, time_updates  # noqa: E402
 
 WIDTHS = (362, 368, 512, 724, 736)
@@ -55,8 +54,7 @@ def main() -> int:
     lines = [
         f"# Field counts at a multiple of {base.field_multiple} — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Code: {code_version()}. Command: `python benchmarks/field_multiple.py {' '.join(sys.argv[1:])}` "
+        f"{provenance(*torch_details())} "
         f"(medians; float32; recipe {TrainConfig.recipe}; batch 16 × 64, imagination 15 steps from 1024 "
         "states).",
         "",

@@ -15,15 +15,13 @@ import statistics
 import sys
 from pathlib import Path
 
-import torch
 
 import equinn.fourier as fourier
 from dreamer import Agent
 from dreamer.config import TrainConfig, recipe
-from dreamer.provenance import code_version
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 from dreamer_speed import CONTENDERS, batch_for, one_update, resnet_embedding  # noqa: E402
 
 MODES = ("auto", "never")
@@ -57,8 +55,7 @@ def main() -> int:
     lines = [
         f"# The Fourier-basis product in one update — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}. "
-        f"Code: {code_version()}. Command: `python benchmarks/fourier_update.py {' '.join(sys.argv[1:])}` "
+        f"{provenance(*torch_details())} "
         f"(medians of {args.rounds} rounds; float32; recipe {TrainConfig.recipe}; batch 16 × 64).",
         "",
         "| model | auto (Fourier where measured faster) | all dense | auto / dense | auto / Dreamer+ |",

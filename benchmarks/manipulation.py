@@ -22,7 +22,7 @@ import envs.manipulation as manipulation
 from envs.manipulation import experts
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402
+from common import provenance, write_report  # noqa: E402
 
 
 def speed(task: str, steps: int) -> tuple[float, float, float]:
@@ -99,15 +99,10 @@ def main():
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "manipulation.md")
     args = parser.parse_args()
 
-    command = "python benchmarks/manipulation.py" + "".join(
-        f" --{k.replace('_', '-')} {v}"
-        for k, v in vars(args).items()
-        if k != "out" and v != parser.get_default(k)
-    )
     lines = [
         f"# Manipulation tasks — {datetime.date.today().isoformat()}",
         "",
-        f"Machine: {machine(pybullet_version())}. Command: `{command}`. "
+        f"{provenance(pybullet_version())}. "
         "64×64 depth images, action repeat 1, ≤ 100 steps an episode.",
         "",
         "| task | env steps/s (random actions, resets included) | physics ms/step | render ms/frame | "
