@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS, INTERVAL, CAPACITY = 16000, 160, 300
@@ -163,15 +163,12 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "chaos.md")
     args = parser.parse_args()
-    from dreamer.provenance import code_version
 
     with tempfile.TemporaryDirectory() as tmp:
         results = run(Path(tmp), args.kills, args.seed)
     ok = sum(r["ok"] for r in results)
     lines = [f"# Kill test — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine()}. Commit {code_version()}. "
-             f"Command: `python benchmarks/chaos.py --kills {args.kills} "
-             f"--seed {args.seed}`.",
+             f"{provenance()}.",
              f"Run: `python -m dreamer.train {' '.join(SETTINGS)} steps={STEPS}` "
              f"(checkpoint every {INTERVAL} env steps, replay "
              f"capacity {CAPACITY} agent steps), SIGKILLed {args.kills} times "

@@ -31,13 +31,12 @@ import numpy as np
 import torch
 
 from dreamer import checkpoint
-from dreamer.provenance import code_version
 from dreamer.replay import Replay
 from dreamer.runtime import configure, resolve_device
 from dreamer.session import Session
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
 
 METRICS = ("loss/world_model", "loss/reward", "loss/obs", "kl_dyn", "loss/actor", "loss/critic", "return",
            "actor/std_mean", "entropy")
@@ -121,8 +120,7 @@ def report(args, arms: dict, table: list[dict], window: int) -> str:
     names = sorted(table[0]["last"]) if table else []
     lines = [
         f"# bfloat16 against float32 on the same replayed batches — {datetime.date.today()}", "",
-        f"Machine: {machine(f'{args.threads} threads', f'torch {torch.__version__}')}. "
-        f"Code: {code_version()}. Command: `python benchmarks/precision_ab.py {' '.join(sys.argv[1:])}`.", "",
+        f"{provenance(f'{args.threads} threads', f'torch {torch.__version__}')}.", "",
         f"From the checkpoint of `{args.run}` and its replay, {args.updates} updates per arm on the same "
         f"batches; window means over {window} updates. Median update: float32 {f32:.2f} s, bfloat16 "
         f"{b16:.2f} s ({f32 / b16:.2f}×).", "",

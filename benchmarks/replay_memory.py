@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,7 +44,6 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=6000, help="env steps (action repeat 2)")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "replay_memory.md")
     args = parser.parse_args()
-    from dreamer.provenance import code_version
     from dreamer.storage import read_jsonl
 
     settings = [f"steps={args.steps}", f"capacity={args.capacity}", "task=cartpole_swingup",
@@ -74,8 +73,7 @@ def main() -> int:
     at_full = [rss for t, step, rss in samples if full_at <= step < full_at + 400]
     growth = (max(after) - min(at_full)) if after and at_full else None
     lines = [f"# Replay memory — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine()}. Commit {code_version()}. Command: `python benchmarks/replay_memory.py "
-             f"--capacity {args.capacity} --steps {args.steps}`.",
+             f"{provenance()}.",
              f"Run: `python -m dreamer.train {' '.join(settings)}`; "
              f"the replay is full at {full_at} env steps.", "",
              "| env steps logged | replay steps | RSS (MiB, max while at that step) |", "|---|---|---|"]

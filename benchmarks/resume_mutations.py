@@ -12,10 +12,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from dreamer.provenance import code_version
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine, write_report  # noqa: E402 - needs the sys.path entry above
+from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST = "tests/test_reliability.py::test_resume_at_an_episode_boundary_equals_the_uninterrupted_run"
@@ -32,8 +31,7 @@ def main() -> int:
     path = ROOT / "dreamer" / "checkpoint.py"
     original = path.read_text()
     lines = [f"# Resume mutations — {datetime.date.today().isoformat()}", "",
-             f"Machine: {machine()}. Commit {code_version()}. "
-             "Command: `python benchmarks/resume_mutations.py`.",
+             f"{provenance()}.",
              f"Each row deletes one restore line from `dreamer/checkpoint.py` and runs `{TEST}`.", "",
              "| restore line deleted | test | pytest says |", "|---|---|---|"]
     caught = 0
