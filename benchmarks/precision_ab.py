@@ -72,7 +72,7 @@ def run_arm(run: Path, precision: str, seed: int, updates: int, path: Path, log=
         torch.manual_seed(seed)
         agent.train()
         for i in range(updates):
-            batch = {k: v.to(device) for k, v in replay.sample(cfg.batch, cfg.length, batches).items()}
+            batch = {k: v.to(device) for k, v in replay.sample(cfg.batch, cfg.window, batches).items()}
             start = time.perf_counter()
             metrics = agent.train_step(batch)
             row = {"update": i, "seconds": time.perf_counter() - start}

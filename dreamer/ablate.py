@@ -65,6 +65,10 @@ ARMS: dict[str, list[str]] = {
     "gru_heads": ["model.gru_norm=true", "model.gru_update_bias=-1.0", "model.head_layers=2"],
     # the frozen encoder pretrained on scenes drawn across the state space instead of random-policy frames
     "encoder_states": ["encoder.weights=in_domain", "encoder.pretrain_source=states"],
+    # the world model's replayed windows start from the state their first 8 steps build, not from
+    # zero mid-episode (benchmarks/zero_state.py: by then the critic's values of a zero-started state
+    # are within 5 % of the carried state's, its reward errors still ~2.5× at 64 steps into an episode)
+    "burn_in": ["model.burn_in=8"],
     "paper_code": ["recipe=paper_code"],
     "dreamerv3_2024": ["recipe=dreamerv3_2024"],
 }

@@ -156,7 +156,9 @@ class Agent(nn.Module):
 
 def replayed(post: State, batch: dict) -> dict:
     """The replayed sequences that the actor-critic's repval term reads: the posterior features
-    (T, B, F) of ``batch`` and its rewards, continue flags and episode starts, time-major."""
+    (T, B, F) and the rewards, continue flags and episode starts of the last T steps of ``batch``
+    (those after its burn-in), time-major."""
     dtype = torch.promote_types(post.feat.dtype, torch.float32)
+    T = post.feat.shape[0]
     keys = ("reward", "cont", "is_first")
-    return {"feat": post.feat, **{k: batch[k].transpose(0, 1).to(dtype) for k in keys}}
+    return {"feat": post.feat, **{k: batch[k][:, -T:].transpose(0, 1).to(dtype) for k in keys}}

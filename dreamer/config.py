@@ -84,6 +84,10 @@ class ModelConfig:
     # imagined dynamics, rewards and values: the 2023 DreamerV3 and the paper's code, continuous actions)
     actor_grad: str = "reinforce"
     return_decay: float = 0.99  # EMA of the 5–95 % return range (DreamerV3 return normalisation)
+    # replayed steps before each trained window that only build its first posterior state (no loss,
+    # no gradient, no imagination start): a window drawn mid-episode otherwise starts from the zero
+    # state. 0: table 2 and the 2023 DreamerV3; the 2024 one starts from stored latents instead
+    burn_in: int = 0
     action_min_std: float = 0.1
     action_max_std: float = 1.0
     # optimisation
@@ -114,6 +118,8 @@ class ModelConfig:
     def __post_init__(self):
         if self.field_multiple < 1:
             raise ValueError(f"field_multiple must be a positive integer, got {self.field_multiple!r}")
+        if self.burn_in < 0:
+            raise ValueError(f"burn_in must be a count of steps >= 0, got {self.burn_in!r}")
         for name, valid in (("critic_target", CRITIC_TARGETS), ("actor_grad", ACTOR_GRADS)):
             if getattr(self, name) not in valid:
                 raise ValueError(f"{name} must be one of {', '.join(valid)}, got {getattr(self, name)!r}")
@@ -271,6 +277,11 @@ class TrainConfig:
         import envs
 
         return dataclasses.replace(self, action_repeat=envs.default_action_repeat(self.task))
+
+    @property
+    def window(self) -> int:
+        """Steps of each replayed sequence: ``model.burn_in`` for its first state, then ``length`` trained."""
+        return self.model.burn_in + self.length
 
     def env_options(self) -> dict:
         """The options ``envs.make`` builds this run's environment with."""

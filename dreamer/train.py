@@ -78,7 +78,7 @@ class Trainer:
     def update(self) -> dict:
         """One update of algorithm 1 on a replayed batch (skipped, and counted, if non-finite)."""
         cfg, counters = self.cfg, self.counters
-        batch = {k: v.to(self.device) for k, v in self.replay.sample(cfg.batch, cfg.length, self.rng).items()}
+        batch = {k: v.to(self.device) for k, v in self.replay.sample(cfg.batch, cfg.window, self.rng).items()}
         metrics, self.batch = self.session.agent.train_step(batch), batch
         counters["updates"] += 1
         if not metrics["skipped"]:
@@ -157,7 +157,7 @@ class Trainer:
                 last["train/return"] = episode_return
                 self.logger.write(steps, {"train/return": episode_return})
                 obs, reward, terminated, first, episode_return, expert = new_episode()
-            if steps >= cfg.prefill and len(replay) >= cfg.length:
+            if steps >= cfg.prefill and len(replay) >= cfg.window:
                 agent.train()
                 for _ in range(ratio(counters)):
                     metrics = self.update()

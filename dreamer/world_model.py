@@ -157,11 +157,17 @@ class WorldModel(nn.Module):
         Keys of ``batch``: "embed" (B, T, ρ_e.dim) or "image" (B, T, C, H, W) uint8; "action" (B, T, ρ_a.dim),
         a_{t-1} before observation t; "reward" (B, T), received on arriving at observation t;
         "cont" (B, T), 0 where observation t is terminal; "is_first" (B, T). ``noise`` (T, B, ρ_z.dim)
-        drives the posterior samples (None: drawn)."""
+        drives the posterior samples (None: drawn). With ``burn_in`` K the first K steps only give
+        the state the others start from: the terms and states are those of steps K … T − 1."""
         # time-major for the recurrence
         tm = self.obs_model.prepare({k: v.transpose(0, 1) for k, v in batch.items()})
+        start, k = None, self.cfg.burn_in
+        if k:
+            context, tm = ({key: v[:k] for key, v in tm.items()}, {key: v[k:] for key, v in tm.items()})
+            start = self.burn_in(context, None if noise is None else noise[:k])
+            noise = None if noise is None else noise[k:]
         embed = self.obs_model.embed(tm)
-        post, prior = self.rssm.observe(embed, wide(tm["action"]), tm["is_first"], noise=noise)
+        post, prior = self.rssm.observe(embed, wide(tm["action"]), tm["is_first"], start, noise)
         feat = post.feat
         c = self.cfg
         kl_dyn = gaussian_kl(post.mean.detach(), post.std.detach(), prior.mean, prior.std)
@@ -177,6 +183,14 @@ class WorldModel(nn.Module):
         with torch.no_grad():
             terms["_obs_baseline"] = c.beta_pred * self.obs_model.baseline(tm, embed)
         return terms, post
+
+    @torch.no_grad()
+    def burn_in(self, context: dict, noise: torch.Tensor | None) -> State:
+        """The posterior state after the time-major ``context`` steps, without a graph (its own
+        expansion of the weights: one made here without grad must not serve the trained steps)."""
+        embed, action = self.obs_model.embed(context), wide(context["action"])
+        post = self.rssm.posterior(embed, action, context["is_first"], noise=noise)
+        return State(post.h[-1], post.z[-1], post.mean[-1], post.std[-1])
 
     def loss(self, batch: dict, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, dict, State]:
         """The world-model loss on a batch of sequences (keys as :meth:`terms`), its metrics and the

@@ -52,6 +52,8 @@ CASES = [
      "critic_target must be one of slow, online", None),
     ("train zero field_multiple", train, ["model.field_multiple=0"],
      "field_multiple must be a positive integer, got 0", None),
+    ("train negative burn_in", train, ["model.burn_in=-2"],
+     "burn_in must be a count of steps >= 0, got -2", None),
     ("train bad precision", train, ["precision=fp8"],
      "precision must be one of auto, float32, bfloat16", None),
     ("train bad device", train, ["device=tpu"], "device must be auto, cpu or cuda[:N]", None),

@@ -197,7 +197,7 @@ def _assert_losses_invariant(agent, batch, rtol, what="", vector=False):
     bound; with ``vector`` the three together within the bound of their vector too."""
     rssm = agent.world_model.rssm
     B, T = batch["reward"].shape
-    H, N = agent.cfg.horizon, B * T
+    H, N = agent.cfg.horizon, B * (T - agent.cfg.burn_in)  # imagination starts from the trained steps
     noise = torch.randn(T, B, rssm.rho_stoch.dim)
     ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim),
                 "action": torch.randn(H, N, rssm.rho_action.dim)}
@@ -332,6 +332,48 @@ def test_total_loss_is_invariant_for_every_recipe(name, recipe_name):
     transformed batch equal the original's, in float32 to rounding."""
     agent = _agent(name, cfg=small(recipe(recipe_name)))
     _assert_losses_invariant(agent, _batch(agent), RTOL, f"{recipe_name}: ")
+
+
+@pytest.mark.parametrize("name", SYMMETRIES)
+@pytest.mark.parametrize("kind", ["equidreamer", "dreamerv3"])
+def test_total_loss_with_a_burn_in_is_invariant(name, kind):
+    """The burn-in steps only build the first state, an equivariant function of them: the losses
+    of a transformed batch equal the original's, in float32 to rounding."""
+    agent = _agent(name, kind, SMALL.replace(burn_in=3))
+    _assert_losses_invariant(agent, _batch(agent), RTOL, "burn_in: ")
+
+
+def test_burn_in_trains_the_later_steps_from_the_state_the_first_ones_give():
+    """With burn_in K the world model's per-step terms and posterior states are those of steps K …
+    T − 1 of the same pass without it (the same recurrence, the same noise); the first K steps take
+    no gradient, the imagination and repval start from the later ones only, and an episode that
+    begins at step K makes the first K steps irrelevant."""
+    K, B, T = 3, 3, 7
+    plain, burnt = _agent("cartpole D_1"), _agent("cartpole D_1", cfg=SMALL.replace(burn_in=K))
+    burnt.load_state_dict(plain.state_dict())
+    batch = _batch(plain, B, T)
+    batch["embed"].requires_grad_(True)
+    noise = torch.randn(T, B, plain.world_model.rssm.rho_stoch.dim)
+    ref_terms, ref_post = plain.world_model.terms(batch, noise)
+    terms, post = burnt.world_model.terms(batch, noise)
+    for key in ("obs", "reward", "cont", "dyn", "rep"):
+        torch.testing.assert_close(terms[key], ref_terms[key][K:], msg=key)
+    for field in ("h", "z", "mean", "std"):
+        torch.testing.assert_close(getattr(post, field), getattr(ref_post, field)[K:], msg=field)
+    grad, = torch.autograd.grad(sum(v.sum() for k, v in terms.items() if not k.startswith("_")),
+                                batch["embed"])
+    assert (grad[:, :K] == 0).all() and (grad[:, K:] != 0).any()
+    loss, _, post = burnt.world_model.loss(batch, noise)
+    loss.backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in burnt.world_model.rssm.gru.parameters())
+    replay = replayed(post.detach(), batch)
+    torch.testing.assert_close(replay["reward"], batch["reward"][:, K:].T)
+    assert post.flatten().h.shape[0] == B * (T - K)
+    # a new episode at step K: the burn-in is forgotten, the loss that of steps K … T − 1 alone
+    batch["is_first"][:, K] = 1
+    tail = {k: v[:, K:] for k, v in batch.items()}
+    torch.testing.assert_close(burnt.world_model.loss(batch, noise)[0],
+                               plain.world_model.loss(tail, noise[K:])[0])
 
 
 @pytest.mark.parametrize("name", ["cartpole D_1", "reacher D_2", "manipulation C_4"])

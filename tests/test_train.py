@@ -215,6 +215,24 @@ def test_training_never_reruns_the_encoder(tmp_path, monkeypatch):
     assert calls["frames"] == ckpt["replay_total"]  # one encoder call per stored step, none for updates
 
 
+def test_updates_replay_windows_of_the_burn_in_and_the_trained_length(tmp_path, monkeypatch):
+    """With model.burn_in K every update replays K + length steps and trains on the last ``length``
+    (the train ratio counts those)."""
+    from dreamer import Agent
+
+    shapes = []
+    original = Agent.train_step
+    monkeypatch.setattr(Agent, "train_step", lambda self, batch: shapes.append(batch["reward"].shape)
+                        or original(self, batch))
+    assert _run(tmp_path, "task=cartpole_swingup", "eval_episodes=0", "model.burn_in=3") == 0
+    assert shapes and set(shapes) == {(2, 3 + 8)}
+    updates = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["counters"]["updates"]
+    assert updates == len(shapes)
+    assert _run(tmp_path / "plain", "task=cartpole_swingup", "eval_episodes=0") == 0
+    assert set(shapes[updates:]) == {(2, 8)}
+    assert len(shapes) == 2 * updates  # the same updates as without the burn-in
+
+
 def test_resume_continues_counters_and_replay(tmp_path, capsys):
     assert _run(tmp_path, "task=cartpole_swingup", "steps=80") == 0
     first = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
