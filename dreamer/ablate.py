@@ -66,8 +66,9 @@ ARMS: dict[str, list[str]] = {
     # the frozen encoder pretrained on scenes drawn across the state space instead of random-policy frames
     "encoder_states": ["encoder.weights=in_domain", "encoder.pretrain_source=states"],
     # the world model's replayed windows start from the state their first 8 steps build, not from
-    # zero mid-episode (benchmarks/zero_state.py: by then the critic's values of a zero-started state
-    # are within 5 % of the carried state's, its reward errors still ~2.5× at 64 steps into an episode)
+    # zero mid-episode (benchmarks/zero_state.py, 64 steps into an episode: from a zero start the
+    # critic is 14 % off the carried state's value and the reward error 2.8× at k = 0, 7 % and 1.8× by
+    # k = 8; table 2's GRU never quite forgets the start, ‖Δh‖/‖h‖ 0.22 at k = 63)
     "burn_in": ["model.burn_in=8"],
     "paper_code": ["recipe=paper_code"],
     "dreamerv3_2024": ["recipe=dreamerv3_2024"],
