@@ -119,21 +119,22 @@ def main() -> int:
     try:
         with tempfile.TemporaryDirectory() as logdir, contextlib.redirect_stdout(sys.stderr):
             start = time.perf_counter()
-            result = train.Trainer(train.parse([
+            cfg = train.parse([
                 f"task={args.task}", f"steps={PREFILL + args.steps}", f"prefill={PREFILL}",
                 f"train_ratio={RATIO}", "eval_every=100000000", "checkpoint_every=100000000",
                 "log_every=1000", "progress=false",
-                f"logdir={logdir}/run", *([f"precision={args.precision}"] if args.precision else [])])).run()
+                f"logdir={logdir}/run", *([f"precision={args.precision}"] if args.precision else [])])
+            result = train.Trainer(cfg).run()
             wall = time.perf_counter() - start
             sitting = json.loads(Path(logdir, "run", "sittings.jsonl").read_text().splitlines()[-1])
     finally:
         for owner, name, original in restore:
             setattr(owner, name, original)
-    write_report(report(args, prof, result, wall, sitting), args.out)
+    write_report(report(args, prof, result, wall, sitting, cfg.recipe), args.out)
     return 0
 
 
-def report(args, prof: Attribution, result: dict, wall: float, sitting: dict) -> str:
+def report(args, prof: Attribution, result: dict, wall: float, sitting: dict, recipe: str) -> str:
     """The measured attribution and its projection onto a full run at the defaults, as markdown."""
     loop = wall - prof.time["build"]
     prof.time["loop"] = loop - sum(v for k, v in prof.time.items() if k not in ("build", "loop"))
@@ -158,7 +159,7 @@ def report(args, prof: Attribution, result: dict, wall: float, sitting: dict) ->
         f"# Where a training run's wall clock goes — {datetime.date.today().isoformat()}",
         "",
         f"Machine: {machine(f'{torch.get_num_threads()} threads', f'torch {torch.__version__}')}; precision "
-        f"{sitting['precision']}; code {code_version()}. "
+        f"{sitting['precision']}; recipe {recipe}; code {code_version()}. "
         f"Command: `python benchmarks/train_profile.py --task {args.task} "
         f"--steps {args.steps}{f' --precision {args.precision}' if args.precision else ''}` "
         f"({PREFILL} env steps of prefill, then {args.steps} at train ratio {RATIO}: "

@@ -143,7 +143,9 @@ def regular_fields(size: int, group: Group, multiple: int = 1) -> int:
     return multiple * round(fields / multiple)
 
 
-# The recipes the learning A/B compares, as changes to the defaults (= the paper's table 2).
+# The recipes, as changes to the ModelConfig defaults (= the paper's table 2).
+# table2_backprop: table 2 with the backprop actor gradient (the 2023 DreamerV3's and the paper code's),
+#   the learning A/B's choice (results/ablation-cartpole_swingup) and dreamer.train's default.
 # paper_code: aagha6/EquiDreamer's dmc_vision_equidreamer preset (2023 DreamerV3 settings, 2-layer
 #   MLPs everywhere, horizon 333 → γ = 1 − 1/333).
 # dreamerv3_2024: the 2024 release's critic (online targets, slowreg, repval) and REINFORCE actor;
@@ -152,6 +154,7 @@ _DREAMERV3 = dict(gru_norm=True, gru_update_bias=-1.0, lam=0.95, gamma=0.997, sl
                   critic_target="online", slowreg=1.0, ac_eps=1e-5)
 RECIPES: dict[str, dict] = {
     "paper_table2": {},
+    "table2_backprop": dict(actor_grad="backprop"),
     "paper_code": dict(_DREAMERV3, head_layers=2, model_lr=1e-4, actor_grad="backprop"),
     "dreamerv3_2024": dict(_DREAMERV3, repval=0.3, model_lr=4e-5, actor_lr=4e-5, critic_lr=4e-5),
 }
@@ -238,7 +241,7 @@ class TrainConfig:
     threads: int = 2             # CPU threads for torch
     progress: bool = True
     # the model settings start from this recipe (RECIPES); model.* keys then override them
-    recipe: str = "paper_table2"
+    recipe: str = "table2_backprop"
     # gradient norm of each world-model loss term on the RSSM, at every log_every (5 extra backwards)
     diagnose: bool = True
     # an update whose loss or gradient is NaN or infinite is skipped (weights untouched) and counted;

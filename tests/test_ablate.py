@@ -92,6 +92,17 @@ def test_every_arm_is_a_training_command_whose_overrides_take_effect():
             assert got == expected, (arm, override, got)
 
 
+def test_dreamer_trains_at_the_arm_the_ab_chose():
+    """The A/B's rule chose ``backprop`` (results/ablation-cartpole_swingup/ablation.md): the settings
+    of ``dreamer.train`` at its defaults are those of that arm, table 2 with its overrides."""
+    from dreamer import train
+
+    chosen = train.parse([f"recipe={ablate.BASE}", *ablate.ARMS["backprop"], "task=cartpole_swingup"])
+    default = train.parse(["task=cartpole_swingup"])
+    assert default.model == chosen.model and default.encoder == chosen.encoder
+    assert default.recipe != ablate.BASE
+
+
 def test_a_runs_figures_on_hand_made_metrics(tmp_path):
     """The last-10k window and the after-prefill mean of the training returns, by hand: episodes end
     at 2k (prefill), 6k, 12k, 16k and 20k env steps with returns 5, 10, 20, 30 and 40."""

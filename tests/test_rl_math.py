@@ -264,11 +264,12 @@ def test_gru_update_bias_by_hand():
 def test_recipes_are_valid_settings():
     assert RECIPES["paper_table2"] == {}
     assert recipe("paper_table2") == ModelConfig()
+    assert recipe("table2_backprop") == ModelConfig(actor_grad="backprop")
     code = recipe("paper_code")
     assert ((code.model_lr, code.lam, code.actor_grad, code.critic_target)
             == (1e-4, 0.95, "backprop", "online"))
     assert recipe("dreamerv3_2024").repval == 0.3
-    with pytest.raises(ValueError, match="valid: paper_table2, paper_code, dreamerv3_2024"):
+    with pytest.raises(ValueError, match="valid: paper_table2, table2_backprop, paper_code, dreamerv3_2024"):
         recipe("dreamerv4")
     with pytest.raises(ValueError, match="actor_grad must be one of reinforce, backprop"):
         ModelConfig(actor_grad="pathwise")
