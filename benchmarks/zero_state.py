@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from dreamer import checkpoint
 from dreamer.distributions import wide
+from dreamer.replay import stored_steps
 from dreamer.runtime import configure
 from dreamer.session import Session
 
@@ -31,16 +32,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 
 STEPS = (0, 1, 2, 4, 8, 16, 32, 63)  # the window steps k the table shows
-
-
-def stored_steps(run: Path, keys) -> dict[str, np.ndarray]:
-    """Every step in the run's replay chunks, in the order they were collected."""
-    chunks = sorted(p for p in (run / "replay").glob("*-*.npz") if not p.name.endswith(".tmp.npz"))
-    parts = []
-    for path in chunks:
-        with np.load(path) as f:
-            parts.append({k: f[k] for k in keys})
-    return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
 
 def probe(run: Path, episodes: int, offsets: list[int], length: int, rng: np.random.Generator) -> dict:
@@ -56,7 +47,7 @@ def probe(run: Path, episodes: int, offsets: list[int], length: int, rng: np.ran
         agent.load_state_dict(ckpt["agent"])
         agent.eval()
         keys = list(session.replay_spec())
-        data = stored_steps(run, keys)
+        data = stored_steps(run / "replay", keys)
     finally:
         session.close()
     starts = np.flatnonzero(data["is_first"])

@@ -70,8 +70,7 @@ class Replay:
                     old.unlink()
 
     def _chunks(self) -> list[Path]:
-        # a name ending in .tmp.npz marks a partial write, never a chunk
-        return sorted(p for p in self.directory.glob("*-*.npz") if not p.name.endswith(".tmp.npz"))
+        return chunk_files(self.directory)
 
     def restore(self, total: int | None = None) -> None:
         """Refill from the chunk files up to ``total`` steps (default: all on disk), e.g. on resume.
@@ -116,6 +115,24 @@ class Replay:
         starts = oldest + rng.integers(0, n - length + 1, size=batch)
         idx = (starts[:, None] + np.arange(length)[None]) % self.capacity
         return {k: torch.from_numpy(v[idx]) for k, v in self.data.items()}
+
+
+def chunk_files(directory: str | os.PathLike) -> list[Path]:
+    """The chunk files of a replay directory, oldest first."""
+    # a name ending in .tmp.npz marks a partial write, never a chunk
+    return sorted(p for p in Path(directory).glob("*-*.npz") if not p.name.endswith(".tmp.npz"))
+
+
+def stored_steps(directory: str | os.PathLike, keys) -> dict[str, np.ndarray]:
+    """Every step the chunks of a replay directory hold, in the order collected; reads only (a run's
+    own directory may be read while nothing restores or repairs it)."""
+    parts = []
+    for path in chunk_files(directory):
+        with np.load(path) as f:
+            parts.append({k: f[k] for k in keys})
+    if not parts:
+        raise ValueError(f"{directory} holds no replay chunks")
+    return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
 
 def _chunk_range(path: Path) -> tuple[int, int]:

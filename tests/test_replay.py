@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from dreamer.replay import Replay
+from dreamer.replay import Replay, stored_steps
 
 SPEC = {"embed": ((4,), np.float16), "action": ((1,), np.float32), "reward": ((), np.float32),
         "cont": ((), np.float32), "is_first": ((), bool)}
@@ -55,6 +55,23 @@ def test_restore_after_a_crash_and_at_a_checkpoint(tmp_path):
     assert final.total == 140 and {int(v) for v in final.data["reward"]} == set(range(80, 140))
     # disk stays bounded: chunks entirely older than the capacity are gone
     assert all(int(p.stem.split("-")[1]) > 140 - 60 for p in tmp_path.glob("*.npz"))
+
+
+def test_stored_steps_reads_every_chunk_in_order_and_changes_nothing(tmp_path):
+    """What a probe of a run reads: all the chunks on disk in collection order (more than the
+    ring's capacity holds), a partial write ignored, the files left as they were."""
+    replay = Replay(20, SPEC, tmp_path, chunk=16)
+    for t in range(50):
+        replay.add(_step(t))
+    replay.flush()
+    (tmp_path / "000000000050-000000000066.tmp.npz").write_bytes(b"partial")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    steps = stored_steps(tmp_path, ["reward", "is_first"])
+    assert steps["reward"].tolist() == list(range(50))
+    assert steps["is_first"].tolist() == [t % 25 == 0 for t in range(50)]
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    with pytest.raises(ValueError, match="holds no replay chunks"):
+        stored_steps(tmp_path / "empty", ["reward"])
 
 
 def test_pruning_keeps_what_the_last_durable_checkpoint_needs(tmp_path):
