@@ -322,7 +322,9 @@ class ExportConfig:
 class ReportConfig:
     """``python -m dreamer.report``: a run's curves and summary, or a sweep's statistics."""
     logdir: str = ""             # a run directory
-    sweep: str = ""              # or a dreamer.sweep folder
+    sweep: str = ""              # or dreamer.sweep folders, separated by commas (their runs pooled)
+    tasks: str = ""              # with sweep: only these tasks' runs (comma-separated; default all)
+    agents: str = ""             # with sweep: only these agents' runs (comma-separated; default all)
     out: str = ""
 
 

@@ -1,5 +1,6 @@
 """``python -m dreamer.report logdir=runs/… out=results/…``: a run's learning curve as files to commit;
-``python -m dreamer.report sweep=sweeps/… out=results/…``: a sweep's statistics (:mod:`dreamer.sweep_report`).
+``python -m dreamer.report sweep=sweeps/…[,sweeps/…] out=results/…``: the statistics of one or more sweeps
+(:mod:`dreamer.sweep_report`).
 
 Reads ``<logdir>/metrics.jsonl`` and writes, under ``out``:
 - ``eval.csv``: env_steps, wall_s (training time so far), eval_return (mean of the episodes), eval_return_std;
@@ -127,11 +128,13 @@ def main(argv: list[str]) -> int:
     def run() -> dict:
         cfg = cli.parse(argv, ReportConfig, required={"out": "<folder>"})
         if bool(cfg.logdir) == bool(cfg.sweep):
-            raise UserError("give logdir=<run directory> or sweep=<sweep folder>")
+            raise UserError("give logdir=<run directory> or sweep=<sweep folder>[,<folder>…]")
         if cfg.sweep:
             from . import sweep_report
 
-            return sweep_report.write(cfg.sweep, cfg.out)
+            return sweep_report.write(cfg.sweep, cfg.out, cfg.tasks, cfg.agents)
+        if cfg.tasks or cfg.agents:
+            raise UserError("tasks= and agents= choose among a sweep's runs; give sweep=<sweep folder>")
         return write(cfg.logdir, cfg.out)
 
     return cli.report(run)

@@ -1,20 +1,27 @@
-"""The statistics of a sweep (``python -m dreamer.report sweep=<folder> out=<folder>``), as in the paper's
-figures 4 and 8 but with the statistics of Agarwal et al. (2021, rliable).
+"""The statistics of a sweep (``python -m dreamer.report sweep=<folder>[,<folder>…] out=<folder>``), as in
+the paper's figures 4 and 8 but with the statistics of Agarwal et al. (2021, rliable).
+
+The runs of every folder named are pooled (``tasks=``, ``agents=``: only those). An *agent* below is a
+run's agent followed by the settings that tell its runs apart from the others' (``equidreamer
+exact_symmetry=true`` beside ``equidreamer`` when one folder holds the exact-symmetry arm); budgets,
+seeds and other bookkeeping never make one.
 
 Writes under ``out``:
 - ``curves.png`` / ``curves.csv``: per task, each agent's evaluation return against env steps — per
   seed the rolling mean over a window of 10 evaluations (fig. 4), then the mean over seeds and a 95 %
   percentile-bootstrap interval over seeds (none with one seed);
-- ``table.md`` / ``table.csv``: per task at 50k and 100k env steps (and wherever the runs end), each
-  agent's evaluation return (the evaluation at that step) and training-episode return (episodes in
-  the 10k env steps before it, as DreamerV3 reports), mean ± std over seeds and their number, with
+- ``table.md`` / ``table.csv``: per task at 50k and 100k env steps (those some run reached, and where
+  the shortest run ends), each agent's evaluation return (the evaluation at that step) and
+  training-episode return (episodes in the 10k env steps before it, as DreamerV3 reports), mean ± std
+  over the seeds that reached it and their number (a cell of fewer seeds says so), with
   the references beside them (``results/reference_scores.csv``: both DreamerV3 releases, training
   episodes; DrQ-v2, evaluation);
 - ``aggregates.md`` / ``aggregates.csv``: rliable's IQM, mean and optimality gap of the normalised
-  evaluation scores (return / the family's ``MAX_RETURN``) at the last budget every run reached, with
-  95 % stratified-bootstrap intervals, and the probability that EquiDreamer improves on each other
-  agent; rliable needs as many runs per task for each agent, so it takes the first that many seeds
-  of each task (the table says how many);
+  evaluation scores (return / the family's ``MAX_RETURN``) at the last budget every compared run
+  reached, with 95 % stratified-bootstrap intervals, and the probability that EquiDreamer improves on
+  each other agent; rliable needs as many runs per task for each agent on the same tasks, so it
+  compares the tasks every agent ran and the first that many seeds of each (it says which and how
+  many);
 - ``summary.json``: per run its commit(s), dates and machines (from its sittings), precision, train
   ratio, wall clock, encoder source and every setting that differs from the defaults.
 """
@@ -30,7 +37,8 @@ import numpy as np
 import envs
 from cli import UserError
 
-from .config import TrainConfig
+from .config import AGENTS, TrainConfig
+from .launch import listed
 from .runs import read_metrics, read_sittings
 
 BUDGETS = (50_000, 100_000)
@@ -38,24 +46,52 @@ WINDOW = 10           # evaluations in the rolling mean of a curve (fig. 4)
 TRAIN_WINDOW = 10_000  # env steps of training episodes before a budget
 REFERENCES = Path(__file__).resolve().parents[1] / "results" / "reference_scores.csv"
 HERO = "equidreamer"
+# settings that decide how long, where and how visibly a run goes, not what it learns
+BOOKKEEPING = {"steps", "eval_every", "eval_episodes", "eval_video", "checkpoint_every", "log_every",
+               "device", "diagnose", "max_nonfinite"}
 
 
-def load(sweep: Path) -> list[dict]:
-    """Every run of the sweep that has metrics: its task, agent, seed, config, rows and sittings."""
-    path = sweep / "sweep.json"
-    if not path.is_file():
-        raise UserError(f"{sweep} is not a sweep folder (no sweep.json); run python -m dreamer.sweep first")
+def load(sweeps: list[Path], tasks: list[str] | None = None, agents: list[str] | None = None) -> list[dict]:
+    """Every run of the sweep folders that has metrics (of ``tasks`` and ``agents`` only, where given):
+    its task, agent, seed, config, rows, sittings, and the label of its arm: the agent and the settings
+    that tell it apart from the other runs."""
     runs = []
-    for name in json.loads(path.read_text())["runs"]:
-        logdir = sweep / "runs" / name
-        if not (logdir / "metrics.jsonl").is_file():
-            continue
-        config, rows = read_metrics(logdir)
-        runs.append({"name": name, "task": config["task"], "agent": config["agent"], "seed": config["seed"],
-                     "config": config, "rows": rows, "sittings": read_sittings(logdir)})
+    for sweep in sweeps:
+        path = sweep / "sweep.json"
+        if not path.is_file():
+            raise UserError(f"{sweep} is not a sweep folder (no sweep.json); run python -m dreamer.sweep "
+                            "first")
+        for name in json.loads(path.read_text())["runs"]:
+            logdir = sweep / "runs" / name
+            if not (logdir / "metrics.jsonl").is_file():
+                continue
+            config, rows = read_metrics(logdir)
+            if (tasks and config["task"] not in tasks) or (agents and config["agent"] not in agents):
+                continue
+            runs.append({"name": name, "logdir": str(logdir), "task": config["task"],
+                         "agent": config["agent"], "seed": config["seed"], "config": config, "rows": rows,
+                         "sittings": read_sittings(logdir)})
     if not runs:
-        raise UserError(f"no run of {sweep} has metrics yet")
+        raise UserError(f"no run of {', '.join(map(str, sweeps))} has metrics yet"
+                        + (" (of the tasks and agents chosen)" if tasks or agents else ""))
+    arms = [{k: v for k, v in changed_settings(r).items() if k not in BOOKKEEPING} for r in runs]
+    differing = {k for arm in arms for k in arm if any(other.get(k, _DEFAULT) != arm[k] for other in arms)}
+    for run, arm in zip(runs, arms):
+        named = sorted(differing & arm.keys())
+        run["label"] = " ".join([run["agent"], *(f"{k}={_cli(arm[k])}" for k in named)])
     return runs
+
+
+_DEFAULT = object()  # a setting a run left at its default
+
+
+def _cli(value) -> str:
+    """A setting's value as it is written on the command line."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return str(value)
 
 
 def evaluations(run: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -98,8 +134,8 @@ def curves(runs: list[dict]) -> list[dict]:
 
 def _groups(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
     groups: dict[tuple[str, str], list[dict]] = {}
-    for run in sorted(runs, key=lambda r: (r["task"], r["agent"], r["seed"])):
-        groups.setdefault((run["task"], run["agent"]), []).append(run)
+    for run in sorted(runs, key=lambda r: (r["task"], r["label"], r["seed"])):
+        groups.setdefault((run["task"], run["label"]), []).append(run)
     return groups
 
 
@@ -127,8 +163,8 @@ def references() -> dict[tuple[str, int], list[dict]]:
 
 def table(runs: list[dict]) -> tuple[list[str], list[list]]:
     """Markdown lines and CSV rows of the per-task table (see the module docstring)."""
-    reached = min(max((r["env_steps"] for r in run["rows"]), default=0) for run in runs)
-    budgets = sorted({*(b for b in BUDGETS if b <= reached), reached})
+    reached = [max((r["env_steps"] for r in run["rows"]), default=0) for run in runs]
+    budgets = sorted({*(b for b in BUDGETS if b <= max(reached)), min(reached)})
     refs, lines, rows = references(), [], []
     lines += ["| task | env steps | agent | seeds | eval return | train return (last 10k) |",
               "|---|---|---|---|---|---|"]
@@ -161,21 +197,25 @@ def aggregates(runs: list[dict], reps: int = 2000) -> tuple[list[str], list[list
     """rliable's aggregate scores with stratified-bootstrap intervals, and probabilities of improvement."""
     from rliable import library, metrics
 
-    budget = min(max((r["env_steps"] for r in run["rows"]), default=0) for run in runs)
-    groups, tasks = _groups(runs), sorted({r["task"] for r in runs})
-    agents = sorted({r["agent"] for r in runs})
-    seeds = min(len(groups.get((t, a), [])) for t in tasks for a in agents)
-    if seeds == 0:
-        return [f"No aggregate: some agent has no run on some task ({', '.join(tasks)})."], []
+    groups, agents = _groups(runs), sorted({r["label"] for r in runs})
+    # rliable compares agents on the same tasks: those every agent ran
+    tasks = sorted(t for t in {r["task"] for r in runs} if all((t, a) in groups for a in agents))
+    if not tasks:
+        return [f"No aggregate: no task has a run of every agent ({', '.join(agents)})."], []
+    seeds = min(len(groups[t, a]) for t in tasks for a in agents)
+    others = sorted({r["task"] for r in runs} - set(tasks))
+    left_out = f" Left out, not run by every agent: {', '.join(others)}." if others else ""
+    used = [run for t in tasks for a in agents for run in groups[t, a][:seeds]]
+    budget = min(max((r["env_steps"] for r in run["rows"]), default=0) for run in used)
     scores = {a: np.array([[_score(groups[t, a][i], budget) for t in tasks] for i in range(seeds)])
               for a in agents}
     functions = {"IQM": metrics.aggregate_iqm, "mean": metrics.aggregate_mean,
                  "optimality gap": metrics.aggregate_optimality_gap}
     point, interval = library.get_interval_estimates(
         scores, lambda x: np.array([f(x) for f in functions.values()]), reps=reps)
-    lines = [f"Normalised evaluation scores at {budget // 1000}k env steps on {len(tasks)} tasks "
+    lines = [f"Normalised evaluation scores at {budget // 1000}k env steps on {len(tasks)} task(s) "
              f"({', '.join(tasks)}), {seeds} run(s) per task and agent; 95 % stratified-bootstrap intervals "
-             f"({reps} resamples).", "", "| agent | " + " | ".join(functions) + " |",
+             f"({reps} resamples).{left_out}", "", "| agent | " + " | ".join(functions) + " |",
              "|---|" + "---|" * len(functions)]
     rows = []
     for agent in agents:
@@ -205,20 +245,26 @@ def provenance(run: dict) -> dict:
     """What a result needs to be trusted and rerun: code, dates, machines, precision, ratio, wall clock,
     encoder, and the settings that differ from the defaults."""
     config, sittings = run["config"], run["sittings"]
-    defaults = _flat(dataclasses.asdict(TrainConfig(task=config["task"], agent=config["agent"]).resolved()))
-    settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
-    changed = {k: v for k, v in settings.items()
-               if k not in ("seed", "logdir", "progress", "threads") and defaults.get(k) != v}
     wall = [r["wall_s"] for r in run["rows"] if "wall_s" in r]
-    return {"task": config["task"], "agent": config["agent"], "seed": config["seed"],
-            "code": sorted({s.get("code", "?") for s in sittings}),
+    return {"task": config["task"], "agent": config["agent"], "seed": config["seed"], "arm": run["label"],
+            "logdir": run["logdir"], "code": sorted({s.get("code", "?") for s in sittings}),
             "started": sittings[0]["started"] if sittings else None,
             "last_sitting": sittings[-1]["started"] if sittings else None,
             "machines": sorted({s["machine"] for s in sittings}),
             "precision": sorted({s.get("precision", config["precision"]) for s in sittings}),
             "train_ratio": config["train_ratio"], "wall_clock_s": round(max(wall), 1) if wall else None,
             "env_steps_reached": max((r["env_steps"] for r in run["rows"]), default=0),
-            "encoder_source": config.get("encoder_source", "trained end to end"), "changed_settings": changed}
+            "encoder_source": config.get("encoder_source", "trained end to end"),
+            "changed_settings": changed_settings(run)}
+
+
+def changed_settings(run: dict) -> dict:
+    """The run's settings that differ from the defaults of its task and agent (flat dotted keys)."""
+    config = run["config"]
+    defaults = _flat(dataclasses.asdict(TrainConfig(task=config["task"], agent=config["agent"]).resolved()))
+    settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
+    return {k: v for k, v in settings.items()
+            if k not in ("seed", "logdir", "progress", "threads") and defaults.get(k) != v}
 
 
 def _flat(d: dict, prefix: str = "") -> dict:
@@ -228,10 +274,12 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def write(sweep: str | Path, out: str | Path) -> dict:
-    """All the files of the module docstring; returns the summary."""
-    sweep, out = Path(sweep), Path(out)
-    runs = load(sweep)
+def write(sweeps: str, out: str | Path, tasks: str = "", agents: str = "") -> dict:
+    """All the files of the module docstring for the comma-separated sweep folders (their runs of the
+    comma-separated ``tasks`` and ``agents``, where given); returns the summary."""
+    folders, out = [Path(s) for s in sweeps.split(",") if s], Path(out)
+    runs = load(folders, listed("tasks", tasks, sorted(envs.tasks()), "valid tasks"),
+                listed("agents", agents, AGENTS))
     out.mkdir(parents=True, exist_ok=True)
     curve_rows = curves(runs)
     _csv(out / "curves.csv", ["task", "agent", "env_steps", "mean", "low", "high", "seeds"],
@@ -243,7 +291,7 @@ def write(sweep: str | Path, out: str | Path) -> dict:
     lines, rows = aggregates(runs)
     (out / "aggregates.md").write_text("\n".join(lines) + "\n")
     _csv(out / "aggregates.csv", ["agent", "metric", "estimate", "low", "high"], rows)
-    summary = {"sweep": str(sweep), "runs": [provenance(r) for r in runs]}
+    summary = {"sweeps": [str(f) for f in folders], "runs": [provenance(r) for r in runs]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     summary["plot"] = plot(curve_rows, out / "curves.png")
     return summary

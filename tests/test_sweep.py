@@ -9,6 +9,7 @@ import sys
 import pytest
 import torch
 
+from cli import UserError
 from dreamer import sweep
 
 from test_train import TINY
@@ -61,3 +62,23 @@ def test_an_interrupted_run_resumes_and_bad_sweeps_exit_2(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_second_grid_submitted_to_the_folder_adds_its_runs_to_the_record(tmp_path):
+    out = tmp_path / "fig"
+    first = ["tasks=cartpole_swingup", "agents=equidreamer,dreamerv3", "seeds=0,1", f"out={out}"]
+    second = ["tasks=cartpole_swingup,reacher_hard", "agents=equidreamer", "seeds=0", f"out={out}",
+              "steps=500"]
+    for args in (first, second):
+        cfg, runs = sweep.parse(args)
+        sweep.record(out, cfg, runs)
+    recorded = json.loads((out / "sweep.json").read_text())
+    assert sorted(recorded["runs"]) == ["cartpole_swingup-dreamerv3-s0", "cartpole_swingup-dreamerv3-s1",
+                                        "cartpole_swingup-equidreamer-s0", "cartpole_swingup-equidreamer-s1",
+                                        "reacher_hard-equidreamer-s0"]
+    assert "steps=500" in recorded["runs"]["cartpole_swingup-equidreamer-s0"]  # resubmitted: its new command
+    assert "steps=500" not in recorded["runs"]["cartpole_swingup-equidreamer-s1"]
+    assert recorded["settings"]["tasks"] == "cartpole_swingup,reacher_hard"  # the last submission's
+    (out / "sweep.json").write_text("[1, 2]")
+    with pytest.raises(UserError, match="is not a sweep record"):
+        sweep.record(out, cfg, runs)

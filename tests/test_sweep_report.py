@@ -10,20 +10,20 @@ from dreamer import report, sweep_report
 from dreamer.config import TrainConfig
 
 
-def _run(root, task, agent, seed, evals, train, steps):
+def _run(root, task, agent, seed, evals, train, reached, **settings):
     """A run folder as dreamer.train leaves it: config, sittings and metrics rows."""
     name = f"{task}-{agent}-s{seed}"
     logdir = root / "runs" / name
     logdir.mkdir(parents=True)
     config = {**dataclasses.asdict(TrainConfig(task=task, agent=agent, seed=seed).resolved()),
-              "train_ratio": 64.0, "encoder_source": "random (seed 0)"}
+              "train_ratio": 64.0, "encoder_source": "random (seed 0)", **settings}
     (logdir / "config.json").write_text(json.dumps(config))
     sitting = {"started": "2026-12-16T10:00:00+00:00", "env_steps": 0, "code": "abc",
                "machine": "test machine", "precision": "float32"}
     (logdir / "sittings.jsonl").write_text(json.dumps(sitting) + "\n")
     rows = [{"env_steps": s, "wall_s": s / 100, "eval/return": v} for s, v in evals]
     rows += [{"env_steps": s, "wall_s": s / 100, "train/return": v} for s, v in train]
-    rows.append({"env_steps": steps, "wall_s": steps / 100, "updates": 1.0, "loss/world_model": 1.0})
+    rows.append({"env_steps": reached, "wall_s": reached / 100, "updates": 1.0, "loss/world_model": 1.0})
     rows.sort(key=lambda r: r["env_steps"])
     (logdir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     return name
@@ -79,3 +79,53 @@ def test_sweep_report_curves_table_aggregates_and_provenance(sweep, tmp_path, ca
     assert run["code"] == ["abc"] and run["machines"] == ["test machine"] and run["precision"] == ["float32"]
     assert run["changed_settings"] == {"train_ratio": 64.0} and run["encoder_source"] == "random (seed 0)"
     assert (out / "curves.png").is_file()
+
+
+def _folder(root, runs):
+    names = [_run(root, *run, **settings) for run, settings in runs]
+    (root / "sweep.json").write_text(json.dumps({"settings": {}, "runs": {n: [] for n in names}}))
+    return root
+
+
+def test_folders_pool_their_runs_and_settings_that_differ_name_the_arms(tmp_path, capsys):
+    steps = list(range(10_000, 100_001, 10_000))
+    flat = [(s, 100.0) for s in steps]
+    # fig. 4's part: EquiDreamer on two tasks (one seed only on reacher_hard, which stopped at 60k),
+    # DreamerV3 on cartpole only; the exact-symmetry arm in a folder of its own
+    fig4 = _folder(tmp_path / "fig4", [
+        (("cartpole_swingup", "equidreamer", 0, [(s, 400.0) for s in steps], [], 100_000), {}),
+        (("cartpole_swingup", "equidreamer", 1, [(s, 600.0) for s in steps], [], 100_000), {}),
+        (("cartpole_swingup", "dreamerv3", 0, flat, [], 100_000), {}),
+        (("reacher_hard", "equidreamer", 0, flat[:6], [], 60_000), {"steps": 60_000})])
+    exact = _folder(tmp_path / "exact", [
+        (("cartpole_swingup", "equidreamer", 0, [(s, 800.0) for s in steps], [], 100_000),
+         {"exact_symmetry": True})])
+    out = tmp_path / "out"
+    assert report.main([f"sweep={fig4},{exact}", f"out={out}"]) == 0
+    table = (out / "table.md").read_text()
+    # a budget that only some runs reached is in the table, each cell with the seeds that reached it
+    assert "| cartpole_swingup | 100k | **equidreamer** | 2 | 500 ± 141 | – |" in table
+    assert "| cartpole_swingup | 100k | **equidreamer exact_symmetry=true** | 1 | 800 | – |" in table
+    assert "| reacher_hard | 100k | **equidreamer** | 0 | – | – |" in table
+    assert "| reacher_hard | 60k | **equidreamer** | 1 | 100 | – |" in table
+    # rliable on the one task every agent ran, at the end of its shortest run
+    aggregates = (out / "aggregates.md").read_text()
+    assert "at 100k env steps on 1 task(s) (cartpole_swingup), 1 run(s) per task and agent" in aggregates
+    assert "Left out, not run by every agent: reacher_hard." in aggregates
+    assert "P(equidreamer > equidreamer exact_symmetry=true) | 0.000" in aggregates
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sweeps"] == [str(fig4), str(exact)] and len(summary["runs"]) == 5
+    arms = {(r["task"], r["agent"], r["seed"], r["arm"]) for r in summary["runs"]}
+    assert ("cartpole_swingup", "equidreamer", 0, "equidreamer exact_symmetry=true") in arms
+    assert ("reacher_hard", "equidreamer", 0, "equidreamer") in arms  # a shorter budget is no arm
+    with open(out / "curves.csv") as f:
+        assert {r["agent"] for r in csv.DictReader(f)} == {
+            "equidreamer", "dreamerv3", "equidreamer exact_symmetry=true"}
+    # the exact-symmetry comparison: EquiDreamer's runs of cartpole_swingup only
+    chosen = tmp_path / "chosen"
+    assert report.main([f"sweep={fig4},{exact}", "tasks=cartpole_swingup", "agents=equidreamer",
+                        f"out={chosen}"]) == 0
+    with open(chosen / "table.csv") as f:
+        assert {r["agent"] for r in csv.DictReader(f) if "reference" not in r["agent"]} == {
+            "equidreamer", "equidreamer exact_symmetry=true"}
+    assert "Left out" not in (chosen / "aggregates.md").read_text()
