@@ -9,8 +9,9 @@ starts from; ``paper_table2``'s REINFORCE actor needs no backward pass through i
 backprop actor does), one world-model update and one actor-critic update with imagination of
 15 steps from all 1024 posterior states, in float32 and in bfloat16 (autocast). Compared:
 EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manipulation),
-Dreamer+ (C_1 at equal parameter count, the paper's ablation) and the equivariant SwAV agent on D_1
-(a batch of 64×64 frames: it trains its encoder), each in both precisions. Every
+Dreamer+ (C_1 at equal parameter count, the paper's ablation), the equivariant SwAV agent on D_1 and
+the DreamerV3 baseline (both read a batch of 64×64 frames: they train their encoders; DreamerV3 also
+reconstructs the frames), each in both precisions. Every
 layer out of regular fields takes the product that ``equinn.fourier`` measured faster here.
 With ``--peer-python``, SheepRL's DreamerV3 update (``benchmarks/peers.py``, run in that venv: it
 cannot share ours) is timed in the same run, after ours, with the same threads and allocator setting.
@@ -47,6 +48,7 @@ CONTENDERS = [  # (name, agent kind, symmetry)
     ("EquiDreamer, D_2 (reacher)", "equidreamer", REACHER),
     ("EquiDreamer, C_4 (manipulation)", "equidreamer", MANIPULATION),
     ("EquiDreamer-SwAV, D_1 (cartpole)", "equidreamer_swav", CARTPOLE),
+    ("DreamerV3 (C_1, image reconstruction)", "dreamerv3", CARTPOLE),
 ]
 
 
