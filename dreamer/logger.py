@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from .provenance import code_version, machine
+from .provenance import code_version, machine, package_versions
 from .storage import atomic_write, read_jsonl
 
 
@@ -57,13 +57,15 @@ class Logger:
 
 def record_start(logdir: Path, cfg, session, env_steps: int, runtime: dict) -> None:
     """``config.json`` (the settings and the encoder's source and digest) and a ``sittings.jsonl`` line:
-    when, at which env step, which code, torch, device, precision, threads, encoder and machine."""
+    when, at which env step, which code, package versions, device, precision, threads, encoder and
+    machine."""
     encoder = {} if session.encoder is None else {"encoder_source": session.encoder.source,
                                                     "encoder_sha": session.encoder.fingerprint()}
     config_text = json.dumps({**dataclasses.asdict(cfg), **encoder}, indent=1)
     atomic_write(logdir / "config.json", lambda f: f.write(config_text.encode()))
     sitting = {"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                "env_steps": env_steps, "code": code_version(), "torch": torch.__version__,
+               "packages": package_versions(),
                "device": str(session.device), "precision": str(session.compute_dtype).removeprefix("torch."),
                **runtime, **encoder, "machine": machine()}
     with open(logdir / "sittings.jsonl", "a") as f:

@@ -1,9 +1,15 @@
 """Where and with what code a figure was obtained: the machine, and the git commit of this checkout."""
 from __future__ import annotations
 
+import importlib.metadata
 import platform
 import subprocess
 from pathlib import Path
+
+# The distributions whose versions change what a run computes: the products (torch), the physics and
+# the frames (mujoco, dm_control, pybullet; Mesa renders them, and its version is the system's), the
+# arrays in between (numpy).
+RUN_PACKAGES = ("torch", "numpy", "mujoco", "dm_control", "pybullet", "gymnasium")
 
 
 def machine(*extra: str) -> str:
@@ -17,6 +23,18 @@ def machine(*extra: str) -> str:
     except OSError:
         pass
     return ", ".join([cpu, f"Python {platform.python_version()}", *extra])
+
+
+def package_versions(names=RUN_PACKAGES) -> dict[str, str | None]:
+    """The installed version of each distribution in ``names`` (None where it is not installed): two
+    machines of one CPU kind pretrain different in-domain encoders when these differ."""
+    versions = {}
+    for name in names:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
 
 
 def code_version() -> str | None:

@@ -1,5 +1,6 @@
 """``python -m dreamer.train`` end to end: smoke runs, resume, bad input, evaluation."""
 import errno
+import importlib.metadata
 import json
 import re
 from pathlib import Path
@@ -36,6 +37,8 @@ def test_smoke_run_end_to_end(tmp_path, agent, precision, capsys):
     assert list((run / "tb").iterdir()) and (run / "checkpoint.pt").is_file()
     sitting = json.loads((run / "sittings.jsonl").read_text().splitlines()[-1])
     assert sitting["precision"] == precision and sitting["keep_freed_memory"] in (True, False)
+    assert sitting["packages"]["torch"] == torch.__version__
+    assert sitting["packages"]["mujoco"] == importlib.metadata.version("mujoco")
     ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
     # master weights
     assert all(v.dtype == torch.float32 for v in ckpt["agent"].values() if v.is_floating_point())
