@@ -26,6 +26,7 @@ from .checkpoint import TrainingStopped
 from .config import RECIPES, TrainConfig, recipe
 from .logger import Logger, Progress, record_start
 from .replay import Replay
+from .runs import encoder_sha
 from .runtime import configure, resolve_device
 from .schedule import Every, Ratio
 from .session import Policy, Session
@@ -39,6 +40,20 @@ def parse(argv: list[str]) -> TrainConfig:
     name = chosen[-1] if chosen else TrainConfig.recipe
     cli.one_of("recipe", name, RECIPES)
     return cli.parse(argv, TrainConfig, base=TrainConfig(recipe=name, model=recipe(name)))
+
+
+def same_encoder(session: Session, logdir: Path) -> None:
+    """A UserError unless the frozen encoder built here is the one whose embeddings fill the run's
+    replay (a fresh machine pretrains its own, whose digest may differ): resuming on another would
+    mix two embedding spaces in one replay."""
+    trained_on = encoder_sha(logdir)
+    if session.encoder is None or trained_on is None:
+        return
+    here = session.encoder.fingerprint()
+    if here != trained_on:
+        raise UserError(f"{logdir} trained on the encoder with sha {trained_on}, and the one built here "
+                        f"({session.encoder.source}) has sha {here}: put the run's encoder file in its place "
+                        "(or point encoder.cache_dir at it) to resume, or give another logdir")
 
 
 class Trainer:
@@ -55,6 +70,8 @@ class Trainer:
         ckpt = checkpoint.load(self.ckpt_path, cfg) if self.ckpt_path.exists() else None
         torch.manual_seed(cfg.seed)
         self.session = session = Session(cfg, self.device, log=lambda m: print(m, file=sys.stderr))
+        if ckpt is not None:
+            same_encoder(session, self.logdir)
         self.logdir.mkdir(parents=True, exist_ok=True)
         self.replay = Replay(cfg.capacity, session.replay_spec(), self.logdir / "replay")
         self.rng = np.random.default_rng(cfg.seed)

@@ -1,5 +1,7 @@
 """Malformed input, as users give it: every command answers with exit status 2 and one line that
 names the valid choices — no traceback, no half-written run folder, existing run data untouched."""
+import json
+
 import pytest
 import torch
 
@@ -28,6 +30,12 @@ def _corrupt_config(run):
 def _truncate_chunk(run):
     chunk = sorted((run / "replay").glob("*.npz"))[0]
     chunk.write_bytes(chunk.read_bytes()[:100])
+
+
+def _other_encoder(run):
+    """The run's record names an encoder other than the one this command builds."""
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "encoder_sha": "0123456789ab"}))
 
 
 def _wrong_weights(run):
@@ -101,6 +109,8 @@ CASES = [
     ("report unknown agent in a sweep", report, ["sweep={root}", "agents=dreamer", "out={root}/out"],
      "unknown agent 'dreamer'; valid: equidreamer", None),
     ("sweep unknown agent", sweep, ["out={root}/sw", "agents=dreamer"], "valid: equidreamer", None),
+    ("train resume on another encoder", train, ["logdir={run}", "steps=160"],
+     "trained on the encoder with sha 0123456789ab, and the one built here", _other_encoder),
     ("report corrupt config.json", report, ["logdir={run}", "out={root}/out"],
      "is not valid JSON", _corrupt_config),
     ("pretrain unknown key", pretrain_encoder, ["task=cartpole_swingup", "epochs=3"],
