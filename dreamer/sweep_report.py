@@ -74,7 +74,9 @@ def load(sweeps: list[Path], tasks: list[str] | None = None, agents: list[str] |
     if not runs:
         raise UserError(f"no run of {', '.join(map(str, sweeps))} has metrics yet"
                         + (" (of the tasks and agents chosen)" if tasks or agents else ""))
-    arms = [{k: v for k, v in changed_settings(r).items() if k not in BOOKKEEPING} for r in runs]
+    for run in runs:
+        run["changed"] = changed_settings(run)
+    arms = [{k: v for k, v in run["changed"].items() if k not in BOOKKEEPING} for run in runs]
     differing = {k for arm in arms for k in arm if any(other.get(k, _DEFAULT) != arm[k] for other in arms)}
     for run, arm in zip(runs, arms):
         named = sorted(differing & arm.keys())
@@ -255,7 +257,7 @@ def provenance(run: dict) -> dict:
             "train_ratio": config["train_ratio"], "wall_clock_s": round(max(wall), 1) if wall else None,
             "env_steps_reached": max((r["env_steps"] for r in run["rows"]), default=0),
             "encoder_source": config.get("encoder_source", "trained end to end"),
-            "changed_settings": changed_settings(run)}
+            "changed_settings": run["changed"]}
 
 
 def changed_settings(run: dict) -> dict:
