@@ -1,6 +1,6 @@
 """Cost of one update on this machine, per group and precision, and the parameter counts of table 1.
 
-    python benchmarks/dreamer_speed.py [--recipe NAME] [--peer-python VENV/bin/python]
+    python benchmarks/dreamer_speed.py [--recipe NAME] [--agents KIND,...] [--peer-python VENV/bin/python]
         # writes benchmarks/results/dreamer_speed.md
 
 Batch 16 × 64 of cached embeddings (512 regular fields, as the frame-averaged ResNet-18 gives),
@@ -11,13 +11,15 @@ backprop actor does), one world-model update and one actor-critic update with im
 EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manipulation),
 Dreamer+ (C_1 at equal parameter count, the paper's ablation), the equivariant SwAV agent on D_1 and
 the DreamerV3 baseline (both read a batch of 64×64 frames: they train their encoders; DreamerV3 also
-reconstructs the frames), each in both precisions. Every
-layer out of regular fields takes the product that ``equinn.fourier`` measured faster here.
+reconstructs the frames), each in both precisions (``--agents`` keeps the rows of those agent
+kinds, and Dreamer+'s, the base of the ratios). Every layer out of regular fields takes the product
+that ``equinn.fourier`` measured faster here.
 With ``--peer-python``, SheepRL's DreamerV3 update (``benchmarks/peers.py``, run in that venv: it
 cannot share ours) is timed in the same run, after ours, with the same threads and allocator setting.
 """
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import os
@@ -50,6 +52,19 @@ CONTENDERS = [  # (name, agent kind, symmetry)
     ("EquiDreamer-SwAV, D_1 (cartpole)", "equidreamer_swav", CARTPOLE),
     ("DreamerV3 (C_1, image reconstruction)", "dreamerv3", CARTPOLE),
 ]
+
+
+KINDS = tuple(dict.fromkeys(kind for _, kind, _ in CONTENDERS))
+
+
+def agent_kinds(text: str) -> tuple[str, ...]:
+    """``--agents``: comma-separated kinds among the contenders'."""
+    kinds = tuple(k for k in text.split(",") if k)
+    unknown = [k for k in kinds if k not in KINDS]
+    if unknown or not kinds:
+        raise argparse.ArgumentTypeError(f"unknown agent kind {','.join(unknown) or text!r}; "
+                                         f"valid: {', '.join(KINDS)}")
+    return kinds
 
 
 def batch_for(agent: Agent, B: int = 16, T: int = 64) -> dict:
@@ -136,13 +151,16 @@ def main() -> int:
     def extra(parser):
         parser.add_argument("--peer-python", help="the python of a venv with sheeprl (benchmarks/peers.py)")
         parser.add_argument("--recipe", default=TrainConfig.recipe, choices=list(RECIPES))
+        parser.add_argument("--agents", type=agent_kinds, default=KINDS,
+                            help=f"comma-separated agent kinds to time (default: all of {','.join(KINDS)})")
 
     args = arguments(__doc__, "dreamer_speed", rounds=5, extra=extra)
     cfg = recipe(args.recipe)
+    timed = [c for c in CONTENDERS if c[1] in ("dreamer_plus", *args.agents)]
     rows, rates = {}, {}
     for dtype in args.precisions:
         contenders = {}
-        for name, kind, symmetry in CONTENDERS:
+        for name, kind, symmetry in timed:
             torch.manual_seed(0)
             agent = Agent(kind, symmetry, cfg, rho_embed=resnet_embedding(kind, symmetry),
                           compute_dtype=dtype)
@@ -174,7 +192,7 @@ def main() -> int:
     ]
     for dtype in args.precisions:
         base = sum(rows[CONTENDERS[0][0], dtype][:2])
-        for name, _, _ in CONTENDERS:
+        for name, _, _ in timed:
             wm, ac, flops = rows[name, dtype]
             floor = flops / rates[dtype]
             lines.append(f"| {name} | {label(dtype)} | {wm:.3f} s | {ac:.3f} s | {wm + ac:.3f} s | "
