@@ -151,16 +151,13 @@ class SwAVPrediction(ObservationModel):
         parts = [self._x(self.encoder, pixels), *(batch[k].float() for k in self.vectors)]
         return parts[0] if len(parts) == 1 else torch.cat(parts, -1)
 
-    def _terms(self, feat: torch.Tensor | None, batch: dict, embed: torch.Tensor) -> torch.Tensor:
+    def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             m = self.momentum
             w1 = self.prototypes.targets(m["obs_proj"](self._x(m["encoder"], batch["view1"])),
                                          self.cfg.swav_eps, self.cfg.swav_iterations)
             w2 = self.prototypes.targets(m["obs_proj"](self._x(m["encoder"], batch["view2"])),
                                          self.cfg.swav_eps, self.cfg.swav_iterations)
-        if feat is None:  # predictions that ignore the input: the bar the model must beat
-            lp = torch.full_like(w1, -math.log(w1.shape[-1]))
-            return swapped_loss(lp, lp, w1, w2) + swapped_loss(lp, lp, w1, w2)
         x1, x2 = embed[..., :self.image_dim], self._x(self.encoder, batch["view2"])
         p1, p2, py = self.obs_proj(x1), self.obs_proj(x2), self.feat_proj(feat)
         lp1, lp2, lpy = (self.prototypes.log_probs(p) for p in (p1, p2, py))
@@ -173,12 +170,12 @@ class SwAVPrediction(ObservationModel):
             loss = loss + (self.vector_head(feat).float() - target).pow(2).sum(-1)
         return loss
 
-    def loss(self, feat: torch.Tensor, batch: dict, embed: torch.Tensor) -> torch.Tensor:
-        return self._terms(feat, batch, embed)
-
     def baseline(self, batch: dict, embed: torch.Tensor) -> torch.Tensor:
-        """L_swav + L_temp of predictions that ignore the input (uniform over the prototypes)."""
-        return self._terms(None, batch, embed)
+        """L_swav + L_temp of predictions that ignore the input (uniform over the K prototypes): each
+        fibre's targets sum to 1, so each swapped loss is |G| log K, whatever the targets — no need
+        to run the momentum encoder again for it."""
+        value = 2 * self.order * math.log(self.cfg.swav_prototypes)
+        return torch.full(embed.shape[:-1], value, device=embed.device)
 
     @torch.no_grad()
     def after_update(self) -> None:

@@ -1,4 +1,5 @@
 """The equivariant world model and actor-critic: whole-model equivariance, overfitting, gradients."""
+import math
 from unittest import mock
 
 import pytest
@@ -9,6 +10,7 @@ from dreamer.agent import replayed
 from dreamer.config import RECIPES, recipe
 from dreamer.observations import ObservationLayout
 from dreamer.session import Session
+from dreamer.swav import swapped_loss
 from envs.dmc.domains import DOMAINS
 from envs.manipulation.tasks import SYMMETRY as MANIPULATION
 from envs.symmetry import Symmetry
@@ -416,3 +418,19 @@ def test_swav_momentum_copy_and_frozen_prototypes():
     assert torch.equal(obs.prototypes.weight, protos) and obs.updates.item() == 2
     agent.train_world_model(batch)
     assert not torch.equal(obs.prototypes.weight, protos)
+
+
+def test_swav_baseline_is_the_loss_of_uniform_predictions():
+    """The logged bar ``loss/obs_baseline`` in closed form, 2 |G| log K, against L_swav + L_temp of
+    predictions uniform over the prototypes, on the batch's own targets (two shifted views)."""
+    agent = _agent("manipulation C_4", "equidreamer_swav", SWAV.replace(swav_shift=2))
+    obs = agent.world_model.obs_model
+    tm = obs.prepare({k: v.transpose(0, 1) for k, v in _batch(agent).items()})
+    with torch.no_grad():
+        w1, w2 = (obs.prototypes.targets(obs.momentum["obs_proj"](obs._x(obs.momentum["encoder"], tm[view])),
+                                         SWAV.swav_eps, SWAV.swav_iterations) for view in ("view1", "view2"))
+        uniform = torch.full_like(w1, -math.log(SWAV.swav_prototypes))
+        explicit = swapped_loss(uniform, uniform, w1, w2) + swapped_loss(uniform, uniform, w1, w2)
+        baseline = obs.baseline(tm, obs.embed(tm))
+    assert baseline.shape == explicit.shape == tm["reward"].shape
+    torch.testing.assert_close(baseline, explicit, rtol=1e-6, atol=0.0)  # float32 sums of K·|G| terms
