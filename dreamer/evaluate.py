@@ -120,16 +120,16 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
     return report
 
 
-def encoder_check(session: Session, expected: str | None) -> dict | None:
-    """Whether the frozen encoder built here is the one the run trained on (their digests); None for
-    agents without one, or when the run recorded none. A mismatch is also said on stderr."""
-    if session.encoder is None or expected is None:
+def encoder_check(session: Session, run_sha: str | None) -> dict | None:
+    """:meth:`Session.encoder_digest` as the report's entry; a mismatch is also said on stderr."""
+    digest = session.encoder_digest(run_sha)
+    if digest is None:
         return None
-    sha = session.encoder.fingerprint()
-    if sha != expected:
+    sha, matches = digest
+    if not matches:
         print(f"warning: the encoder built here ({session.encoder.source}, sha {sha}) is not the run's "
-              f"(sha {expected}); the returns are the agent's on a different encoder", file=sys.stderr)
-    return {"sha": sha, "matches_run": sha == expected}
+              f"(sha {run_sha}); the returns are the agent's on a different encoder", file=sys.stderr)
+    return {"sha": sha, "matches_run": matches}
 
 
 def imagination_check(agent, feats: list[list], rewards: list[list], horizon: int, explore: bool,

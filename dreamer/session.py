@@ -57,6 +57,15 @@ class Session:
     def close(self) -> None:
         self.env.close()
 
+    def encoder_digest(self, run_sha: str | None) -> tuple[str, bool] | None:
+        """The frozen encoder's digest and whether it is ``run_sha``, the one the run trained on (a
+        fresh machine pretrains its own, whose digest may differ); None for agents without one, or
+        when the run recorded none."""
+        if self.encoder is None or run_sha is None:
+            return None
+        sha = self.encoder.fingerprint()
+        return sha, sha == run_sha
+
     def observe(self, obs: dict) -> dict[str, np.ndarray]:
         """What the replay and the policy get for one observation: the image's embedding (or the
         uint8 frame, for DreamerV3) and the vectors."""

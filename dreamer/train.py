@@ -44,16 +44,13 @@ def parse(argv: list[str]) -> TrainConfig:
 
 def same_encoder(session: Session, logdir: Path) -> None:
     """A UserError unless the frozen encoder built here is the one whose embeddings fill the run's
-    replay (a fresh machine pretrains its own, whose digest may differ): resuming on another would
-    mix two embedding spaces in one replay."""
+    replay: resuming on another would mix two embedding spaces in one replay."""
     trained_on = encoder_sha(logdir)
-    if session.encoder is None or trained_on is None:
-        return
-    here = session.encoder.fingerprint()
-    if here != trained_on:
+    digest = session.encoder_digest(trained_on)
+    if digest is not None and not digest[1]:
         raise UserError(f"{logdir} trained on the encoder with sha {trained_on}, and the one built here "
-                        f"({session.encoder.source}) has sha {here}: put the run's encoder file in its place "
-                        "(or point encoder.cache_dir at it) to resume, or give another logdir")
+                        f"({session.encoder.source}) has sha {digest[0]}: put the run's encoder file in its "
+                        "place (or point encoder.cache_dir at it) to resume, or give another logdir")
 
 
 class Trainer:
