@@ -307,6 +307,7 @@ class EvaluateConfig:
     device: str = "auto"
     video: Optional[str] = None  # a GIF of the first episode at this path
     values: bool = False         # also compare the critic and reward head with what the episodes gave
+    motion: bool = False         # also say how each joint moved (DMC tasks): range, time at a limit, turns
     explore: bool = False        # act with sampled actions (the policy that trains) instead of its mode
     threads: Optional[int] = None  # CPU threads for torch; None: the run's own setting
 

@@ -1,7 +1,7 @@
 """Evaluation of a trained run:
 
     python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]
-        [values=true] [explore=true] [threads=N]
+        [values=true] [motion=true] [explore=true] [threads=N]
 
 the trained agent of a run directory (or of a folder that :mod:`dreamer.export` wrote), E episodes
 with the policy's mode, returns printed as JSON; ``video=eval.gif`` also writes the first episode as
@@ -38,6 +38,8 @@ import numpy as np
 import torch
 
 import cli
+import envs
+import envs.dmc
 from cli import UserError
 
 from . import checkpoint
@@ -83,7 +85,8 @@ def calibration(values: list[np.ndarray], predicted_rewards: list[np.ndarray], r
 
 
 def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None,
-             values: bool = False, explore: bool = False, threads: int | None = None) -> dict:
+             values: bool = False, motion: bool = False, explore: bool = False,
+             threads: int | None = None) -> dict:
     path = next((p for p in (Path(logdir) / checkpoint.CHECKPOINT, Path(logdir) / checkpoint.WEIGHTS)
                  if p.is_file()), None)
     if path is None:
@@ -91,21 +94,30 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
                         f"{checkpoint.WEIGHTS} of dreamer.export); train first with python -m dreamer.train")
     ckpt = checkpoint.load(path)
     cfg = ckpt["config"]
+    if motion and envs.family(cfg.task) is not envs.dmc:
+        raise UserError(f"motion=true describes the joints of a DMC task ({', '.join(envs.dmc.TASKS)}), "
+                        f"not {cfg.task}")
     configure(cfg.threads if threads is None else threads)
     session = Session(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
     agent = session.agent
     agent.load_state_dict(ckpt["agent"])
     encoder = encoder_check(session, ckpt.get("encoder_sha") or encoder_sha(Path(logdir)))
     feats, rewards = [[] for _ in range(episodes)], [[] for _ in range(episodes)]  # s_t and r_{t+1}
+    physics = [[] for _ in range(episodes)]
 
-    def record(episode, state, reward):
-        feats[episode].append(state)
-        rewards[episode].append(reward)
+    def record(episode, state, reward, info):
+        if values:
+            feats[episode].append(state)
+            rewards[episode].append(reward)
+        if motion:
+            physics[episode].append(info["physics_state"])
 
     try:
         torch.manual_seed(seed)  # the exploration noise, so that a rerun gives the same returns
         returns = session.evaluate(episodes, seed=seed, video=None if video is None else Path(video),
-                                   on_step=record if values else None, explore=explore)
+                                   on_step=record if values or motion else None, explore=explore)
+        if motion:
+            moved = [session.env.unwrapped.motion(states) for states in physics]
     finally:
         session.close()
     report = {"policy": "sampled" if explore else "mode", "returns": returns, "mean": float(np.mean(returns)),
@@ -114,6 +126,8 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         report["encoder"] = encoder
     if video is not None:
         report["video"] = video
+    if motion:
+        report["motion"] = moved
     if values:
         report.update(head_calibration(agent, feats, rewards, cfg.model.gamma, seed, session.device))
         report["imagination"] = imagination_check(agent, feats, rewards, cfg.model.horizon, explore, seed)

@@ -351,3 +351,22 @@ def test_sample_state_covers_every_joint_range():
     assert (np.cos(pole) > 0.95).mean() > 0.05 and (np.cos(pole) < -0.95).mean() > 0.05
     assert np.all(velocities == 0)
     env.close()
+
+
+def test_motion_counts_turns_time_at_a_limit_and_speed():
+    """Hand-made cartpole states: the pole turns twice forwards and half a turn back, the cart sits at
+    its upper limit (1.8) for 2 of 5 steps and once past it; speeds are the qvel given."""
+    env = envs.make("cartpole_swingup").unwrapped
+    pole = np.array([0.0, 2.0, 4.0, 5.0, 4.5]) * np.pi
+    cart = np.array([0.0, 1.0, 1.79, 1.8, 1.9])
+    states = [np.array([x, q, 1.0, -3.0]) for x, q in zip(cart, pole)]
+    motion = env.motion(states)
+    assert set(motion) == {"slider", "hinge_1"}
+    slider, hinge = motion["slider"], motion["hinge_1"]
+    assert slider["type"] == "slide" and hinge["type"] == "hinge"
+    assert (slider["min"], slider["max"]) == (0.0, 1.9)
+    assert slider["at_limit"] == 3 / 5  # within 2 % of the range (0.072) from 1.8, or past it
+    assert slider["mean_abs_velocity"] == 1.0 and hinge["mean_abs_velocity"] == 3.0
+    assert "turns" not in slider and "at_limit" not in hinge  # the hinge is unlimited
+    assert hinge["turns"] == pytest.approx(2.25) and hinge["turns_total"] == pytest.approx(2.75)
+    env.close()

@@ -68,6 +68,9 @@ def test_manipulation_task_trains_on_depth_and_gripper_pose(tmp_path, agent, cap
         if agent == "dreamerv3":
             assert (f["image"].dtype == np.uint8 and f["image"].shape[1:] == (1, 64, 64)
                     and f["image"].max() > 0)
+    # motion=true describes MuJoCo joints: refused in one line before anything is built
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "motion=true"]) == 2
+    assert "motion=true describes the joints of a DMC task (acrobot_swingup" in capsys.readouterr().err
 
 
 def test_prefill_episodes_acted_by_the_scripted_expert(tmp_path):
@@ -159,6 +162,14 @@ def test_eval_videos_and_report(tmp_path, capsys):
     assert imagined["actual_mean"] == pytest.approx(3 * checked["reward"]["actual_mean"], rel=0.05)
     assert evaluate.main([f"logdir={tmp_path / 'run'}", "values=maybe"]) == 2
     assert "values must be true or false" in capsys.readouterr().err
+
+    # how the joints moved (motion=true): the env's own account of the episode's physics states
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "episodes=2", "motion=true"]) == 0
+    moved = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["motion"]
+    assert len(moved) == 2 and all(set(m) == {"slider", "hinge_1"} for m in moved)
+    for m in moved:
+        assert 0 <= m["slider"]["at_limit"] <= 1 and m["slider"]["min"] <= m["slider"]["max"]
+        assert m["hinge_1"]["turns_total"] >= abs(m["hinge_1"]["turns"])
 
     # the sampling policy (explore=true) is another policy than the mode, and seeded: a rerun repeats it
     def returns(*extra):

@@ -123,6 +123,33 @@ class DMCEnv(gym.Env):
         self.physics.forward()
         return self.get_state()
 
+    def motion(self, states: list[np.ndarray], limit_margin: float = 0.02) -> dict[str, dict]:
+        """How the joints moved over one episode's ``info["physics_state"]``s, per hinge and slide
+        joint: its position range, the share of steps at a limit (within ``limit_margin`` of the range
+        from it, or past it: MuJoCo's limits are soft), its mean |velocity| and, for a hinge, its net
+        and total turns. What a return alone cannot say, e.g. a cartpole policy that spins the pole
+        with the cart pushed against an end of the rail."""
+        model = self.physics.model
+        states = np.asarray(states, np.float64)
+        qpos, qvel = states[:, :model.nq], states[:, model.nq:model.nq + model.nv]
+        joints = {}
+        for j in range(model.njnt):
+            kind = int(model.jnt_type[j])
+            if kind not in (HINGE, SLIDE):
+                continue
+            q, v = qpos[:, model.jnt_qposadr[j]], qvel[:, model.jnt_dofadr[j]]
+            stats = {"type": "hinge" if kind == HINGE else "slide", "min": float(q.min()),
+                     "max": float(q.max()), "mean_abs_velocity": float(np.abs(v).mean())}
+            if model.jnt_limited[j]:
+                low, high = model.jnt_range[j]
+                margin = limit_margin * (high - low)
+                stats["at_limit"] = float(((q <= low + margin) | (q >= high - margin)).mean())
+            if kind == HINGE:  # MuJoCo does not wrap hinge angles, so turns are differences of qpos
+                stats["turns"] = float((q[-1] - q[0]) / (2 * np.pi))
+                stats["turns_total"] = float(np.abs(np.diff(q)).sum() / (2 * np.pi))
+            joints[model.joint(j).name or f"joint{j}"] = stats
+        return joints
+
     def rollout(self, state: dict[str, np.ndarray], actions: np.ndarray) -> tuple[list[dict], np.ndarray]:
         """From ``state``, one action per *env* step (no repeat, no rendering): the states after each
         step and the rewards. Leaves the scene at the last state; the step counters are untouched."""
