@@ -4,14 +4,19 @@ Algorithm 1 (app. D.2): a random-policy prefill, then environment steps interlea
 (world model, imagination, actor-critic) at ``train_ratio`` replayed steps per agent step. The
 settings, and how steps are counted: :class:`dreamer.config.TrainConfig`. A bad setting exits with
 status 2 and one line, writing nothing; rerunning with the same ``logdir`` resumes the run from its
-checkpoint. Evaluation runs on the training environment (one per run): an evaluation due
-mid-episode ends that training episode there, as a time limit would (none does when ``eval_every``
-is a multiple of the episode length, DMC's 1000 env steps).
+checkpoint. SIGTERM or SIGINT (Ctrl-C) stops a run gracefully: it finishes the step it is in
+(its updates, or an evaluation that is due), writes a checkpoint and exits with 128 + the
+signal's number (143, 130) and one line; a second signal stops it at once. Evaluation runs on the
+training environment (one per run): an evaluation due mid-episode ends that training episode
+there, as a time limit would (none does when ``eval_every`` is a multiple of the episode length,
+DMC's 1000 env steps).
 """
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +56,43 @@ def same_encoder(session: Session, logdir: Path) -> None:
         raise UserError(f"{logdir} trained on the encoder with sha {trained_on}, and the one built here "
                         f"({session.encoder.source}) has sha {digest[0]}: put the run's encoder file in its "
                         "place (or point encoder.cache_dir at it) to resume, or give another logdir")
+
+
+class Interrupted(Exception):
+    """A stop signal ended the run at a checkpoint; ``status`` is the process's exit status."""
+
+    def __init__(self, message: str, status: int):
+        super().__init__(message)
+        self.status = status
+
+
+class StopSignals:
+    """Within ``with``: SIGTERM and SIGINT set ``received`` (the signal) instead of ending the
+    process, so that the loop can stop at a checkpoint; the first one restores the previous
+    handlers, so a second stops the process as it would have. Only the main thread can take
+    signals (a run in a Ray worker thread keeps the default behaviour)."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self):
+        self.received, self.previous = None, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        return self
+
+    def _handle(self, signum, frame):
+        self.received = signal.Signals(signum)
+        self._restore()
+
+    def _restore(self):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+        self.previous = {}
+
+    def __exit__(self, *exc):
+        self._restore()
 
 
 class Trainer:
@@ -151,44 +193,49 @@ class Trainer:
             counters["episodes"] += 1
 
         obs, reward, terminated, first, episode_return, expert = new_episode()
-        while counters["env_steps"] < cfg.steps:  # alg. 1
-            x = session.observe(obs)  # the encoder's only run on this observation
-            replay.add({**x, "action": actor.prev_action, "reward": reward,
-                        "cont": 0.0 if terminated else 1.0, "is_first": first})
-            if counters["env_steps"] < cfg.prefill:
-                action = self.rng.uniform(-1, 1, session.action_dim) if expert is None else expert()
-                action = actor.prev_action = np.asarray(action, np.float32)
-            else:
-                agent.eval()
-                action = actor(x, first, explore=True)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            first, episode_return = False, episode_return + reward
-            counters["agent_steps"] += 1
-            counters["env_steps"] += cfg.action_repeat
-            steps = counters["env_steps"]
-            if terminated or truncated:
-                end_episode(obs, action, reward, terminated)
-                last["train/return"] = episode_return
-                self.logger.write(steps, {"train/return": episode_return})
-                obs, reward, terminated, first, episode_return, expert = new_episode()
-            if steps >= cfg.prefill and len(replay) >= cfg.window:
-                agent.train()
-                for _ in range(ratio(counters)):
-                    metrics = self.update()
-            if cfg.eval_episodes and (eval_due(steps) or steps >= cfg.steps):
-                if not first:  # the training episode ends here, as at a time limit
+        with StopSignals() as stop:
+            while counters["env_steps"] < cfg.steps and not stop.received:  # alg. 1
+                x = session.observe(obs)  # the encoder's only run on this observation
+                replay.add({**x, "action": actor.prev_action, "reward": reward,
+                            "cont": 0.0 if terminated else 1.0, "is_first": first})
+                if counters["env_steps"] < cfg.prefill:
+                    action = self.rng.uniform(-1, 1, session.action_dim) if expert is None else expert()
+                    action = actor.prev_action = np.asarray(action, np.float32)
+                else:
+                    agent.eval()
+                    action = actor(x, first, explore=True)
+                obs, reward, terminated, truncated, _ = env.step(action)
+                first, episode_return = False, episode_return + reward
+                counters["agent_steps"] += 1
+                counters["env_steps"] += cfg.action_repeat
+                steps = counters["env_steps"]
+                if terminated or truncated:
                     end_episode(obs, action, reward, terminated)
-                last["eval/return"] = self.evaluate(steps)
-                obs, reward, terminated, first, episode_return, expert = new_episode()
-            if log_due(steps) and metrics:
-                self.log(steps, metrics)
-            if save_due(steps):
-                self.save()
-            bar.update(counters, last)
+                    last["train/return"] = episode_return
+                    self.logger.write(steps, {"train/return": episode_return})
+                    obs, reward, terminated, first, episode_return, expert = new_episode()
+                if steps >= cfg.prefill and len(replay) >= cfg.window:
+                    agent.train()
+                    for _ in range(ratio(counters)):
+                        metrics = self.update()
+                if cfg.eval_episodes and (eval_due(steps) or steps >= cfg.steps):
+                    if not first:  # the training episode ends here, as at a time limit
+                        end_episode(obs, action, reward, terminated)
+                    last["eval/return"] = self.evaluate(steps)
+                    obs, reward, terminated, first, episode_return, expert = new_episode()
+                if log_due(steps) and metrics:
+                    self.log(steps, metrics)
+                if save_due(steps):
+                    self.save()
+                bar.update(counters, last)
         self.save()
         bar.close()
         self.logger.close()
         session.close()
+        if counters["env_steps"] < cfg.steps:
+            raise Interrupted(f"stopped by {stop.received.name} at {counters['env_steps']} env steps, "
+                              f"checkpoint written to {self.ckpt_path}: rerun the same command to resume",
+                              128 + stop.received.value)
         return {**counters, **last}
 
 
@@ -201,6 +248,9 @@ def main(argv: list[str]) -> int:
     except (TrainingStopped, StorageError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    except Interrupted as e:
+        print(str(e), file=sys.stderr)
+        return e.status
     keys = ("env_steps", "agent_steps", "updates", "train/return", "eval/return")
     print(json.dumps({k: result[k] for k in keys}))
     return 0

@@ -2,6 +2,8 @@
 full disk, each with nothing lost and one line to say what happened."""
 import errno
 import json
+import os
+import signal
 
 import pytest
 import torch
@@ -47,6 +49,50 @@ def test_resume_at_an_episode_boundary_equals_the_uninterrupted_run(tmp_path, ca
     assert torch.equal(a["rng"]["torch"], b["rng"]["torch"]) and a["rng"]["numpy"] == b["rng"]["numpy"]
     after = _rows_after(whole, 1000)
     assert any("loss/world_model" in r for r in after) and after == _rows_after(parts, 1000)
+
+
+def test_sigterm_stops_at_a_checkpoint_that_resumes_as_the_uninterrupted_run(tmp_path, capsys, monkeypatch):
+    """SIGTERM at the step that ends an episode (1000 env steps; no periodic checkpoint is due): the
+    run finishes that step, writes its checkpoint there, exits 143 with one line, and the same command
+    resumes it into the uninterrupted run, weights and logged losses alike."""
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    settings = [*EXACT, "checkpoint_every=100000", "steps=1400"]
+    assert train.main([*settings, f"logdir={whole}"]) == 0
+    update = train.Trainer.update
+
+    def update_then_signal(self):
+        metrics = update(self)
+        if self.counters["env_steps"] == 1000 and self.logdir == parts:
+            os.kill(os.getpid(), signal.SIGTERM)  # handled between two bytecodes of this very step
+        return metrics
+
+    monkeypatch.setattr(train.Trainer, "update", update_then_signal)
+    capsys.readouterr()
+    handler = signal.getsignal(signal.SIGTERM)
+    assert train.main([*settings, f"logdir={parts}"]) == 128 + signal.SIGTERM
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"stopped by SIGTERM at 1000 env steps, checkpoint written to "
+                       f"{parts / 'checkpoint.pt'}: rerun the same command to resume")
+    assert _state(parts)["counters"]["env_steps"] == 1000
+    assert signal.getsignal(signal.SIGTERM) is handler  # the process's own handler again
+    monkeypatch.undo()
+    assert train.main([*settings, f"logdir={parts}"]) == 0
+    a, b = _state(whole), _state(parts)
+    for key, value in a["agent"].items():
+        assert torch.equal(value, b["agent"][key]), f"parameter {key}"
+    after = _rows_after(whole, 1000)
+    assert any("loss/world_model" in r for r in after) and after == _rows_after(parts, 1000)
+
+
+def test_a_second_stop_signal_acts_as_without_the_handler():
+    """The first signal is recorded and hands the signals back, so a second one (a user pressing
+    Ctrl-C twice, a scheduler's SIGTERM after its grace period) stops the process at once."""
+    before, term = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    with train.StopSignals() as stop:
+        assert signal.getsignal(signal.SIGINT) == stop._handle
+        os.kill(os.getpid(), signal.SIGINT)
+        assert stop.received is signal.SIGINT and signal.getsignal(signal.SIGINT) is before
+    assert signal.getsignal(signal.SIGINT) is before and signal.getsignal(signal.SIGTERM) is term
 
 
 def test_a_torn_last_log_line_is_dropped_on_resume(tmp_path, capsys):
