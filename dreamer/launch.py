@@ -29,6 +29,7 @@ import cli
 from cli import UserError
 
 from .config import LaunchConfig
+from .signals import StopSignals
 
 
 def listed(name: str, text: str, valid=None, what: str = "valid") -> list:
@@ -105,24 +106,37 @@ def launch(runs: dict, cfg: LaunchConfig, out: Path, log=print) -> dict:
 
 
 def _local(runs: dict, parallel: int, log) -> dict:
+    """Each run a ``dreamer.train`` process in a session of its own, so that a stop signal reaches it
+    once, passed on from here: a signal to this process (Ctrl-C, ``kill``) goes to every running
+    run, each stops at a checkpoint, and the runs not started yet stay so."""
     pending, active, codes = list(runs.items()), {}, {}
-    while pending or active:
-        while pending and len(active) < parallel:
-            key, args = pending.pop(0)
-            logdir = logdir_of(args)
-            logdir.mkdir(parents=True, exist_ok=True)
-            out = open(logdir / "train.log", "a")
-            log(f"start {key}: python -m dreamer.train {' '.join(args)}")
-            proc = subprocess.Popen([sys.executable, "-m", "dreamer.train", *args], stdout=out, stderr=out)
-            active[key] = (proc, out)
-        done = [k for k, (proc, _) in active.items() if proc.poll() is not None]
-        if not done:
-            time.sleep(2)
-        for key in done:
-            proc, out = active.pop(key)
-            out.close()
-            codes[key] = proc.returncode
-            log(f"done {key}: exit {proc.returncode}")
+    with StopSignals() as stop:
+        passed_on = False
+        while pending or active:
+            if stop.received and not passed_on:
+                passed_on = True
+                log(f"{stop.received.name}: passed on to {len(active)} running runs, {len(pending)} not "
+                    "started; rerun the same command to resume them all")
+                for proc, _ in active.values():
+                    proc.send_signal(stop.received)
+                pending = []
+            while pending and len(active) < parallel:
+                key, args = pending.pop(0)
+                logdir = logdir_of(args)
+                logdir.mkdir(parents=True, exist_ok=True)
+                out = open(logdir / "train.log", "a")
+                log(f"start {key}: python -m dreamer.train {' '.join(args)}")
+                proc = subprocess.Popen([sys.executable, "-m", "dreamer.train", *args], stdout=out,
+                                        stderr=out, start_new_session=True)
+                active[key] = (proc, out)
+            done = [k for k, (proc, _) in active.items() if proc.poll() is not None]
+            if not done:
+                time.sleep(2)
+            for key in done:
+                proc, out = active.pop(key)
+                out.close()
+                codes[key] = proc.returncode
+                log(f"done {key}: exit {proc.returncode}")
     return codes
 
 

@@ -14,9 +14,7 @@ DMC's 1000 env steps).
 from __future__ import annotations
 
 import json
-import signal
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +33,7 @@ from .runs import encoder_sha
 from .runtime import configure, resolve_device
 from .schedule import Every, Ratio
 from .session import Policy, Session
+from .signals import StopSignals
 from .storage import StorageError
 
 
@@ -64,35 +63,6 @@ class Interrupted(Exception):
     def __init__(self, message: str, status: int):
         super().__init__(message)
         self.status = status
-
-
-class StopSignals:
-    """Within ``with``: SIGTERM and SIGINT set ``received`` (the signal) instead of ending the
-    process, so that the loop can stop at a checkpoint; the first one restores the previous
-    handlers, so a second stops the process as it would have. Only the main thread can take
-    signals (a run in a Ray worker thread keeps the default behaviour)."""
-
-    SIGNALS = (signal.SIGTERM, signal.SIGINT)
-
-    def __init__(self):
-        self.received, self.previous = None, {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self.previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
-        return self
-
-    def _handle(self, signum, frame):
-        self.received = signal.Signals(signum)
-        self._restore()
-
-    def _restore(self):
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
-        self.previous = {}
-
-    def __exit__(self, *exc):
-        self._restore()
 
 
 class Trainer:

@@ -8,7 +8,7 @@ import signal
 import pytest
 import torch
 
-from dreamer import train
+from dreamer import signals, train
 from dreamer.storage import read_jsonl
 
 from test_train import TINY
@@ -88,7 +88,7 @@ def test_a_second_stop_signal_acts_as_without_the_handler():
     """The first signal is recorded and hands the signals back, so a second one (a user pressing
     Ctrl-C twice, a scheduler's SIGTERM after its grace period) stops the process at once."""
     before, term = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
-    with train.StopSignals() as stop:
+    with signals.StopSignals() as stop:
         assert signal.getsignal(signal.SIGINT) == stop._handle
         os.kill(os.getpid(), signal.SIGINT)
         assert stop.received is signal.SIGINT and signal.getsignal(signal.SIGINT) is before

@@ -3,14 +3,17 @@ cluster and through submitit's local executor (the SLURM path without a cluster)
 finished runs and resumes interrupted ones. The launchers run as a user runs them, in their own
 process (Ray's workers and log handlers then never meet pytest's captured streams)."""
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
 
 from cli import UserError
 from dreamer import sweep
+from dreamer.storage import read_jsonl
 
 from test_train import TINY
 
@@ -82,3 +85,30 @@ def test_a_second_grid_submitted_to_the_folder_adds_its_runs_to_the_record(tmp_p
     (out / "sweep.json").write_text("[1, 2]")
     with pytest.raises(UserError, match="is not a sweep record"):
         sweep.record(out, cfg, runs)
+
+
+def test_a_stop_signal_to_a_local_sweep_stops_its_runs_at_checkpoints(tmp_path):
+    """SIGTERM to ``dreamer.sweep`` (launcher=local, one run at a time): the running run gets it once,
+    stops at a checkpoint of the step it was in (none periodic is due) and exits 143; the second run
+    is not started; the sweep reports both as not finished."""
+    out = tmp_path / "sweep"
+    args = ["tasks=cartpole_swingup", "agents=equidreamer", "seeds=0,1", f"out={out}", "launcher=local",
+            "parallel=1", *SMALL_RUNS, "steps=100000", "checkpoint_every=100000"]
+    proc = subprocess.Popen([sys.executable, "-m", "dreamer.sweep", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    first = out / "runs" / "cartpole_swingup-equidreamer-s0"
+    deadline = time.monotonic() + 120
+    while not ((first / "metrics.jsonl").exists()
+               and any(r["env_steps"] >= 120 for r in read_jsonl(first / "metrics.jsonl"))):
+        assert proc.poll() is None and time.monotonic() < deadline, "the first run never trained"
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1, stderr[-3000:]  # runs that did not finish
+    assert json.loads(stdout.strip().splitlines()[-1]) == {
+        "runs": 2, "launched": 1, "failed": ["cartpole_swingup-equidreamer-s0"]}
+    assert "SIGTERM: passed on to 1 running runs, 1 not started" in stderr
+    assert "exit 143" in stderr and not (out / "runs" / "cartpole_swingup-equidreamer-s1").exists()
+    log = (first / "train.log").read_text().strip().splitlines()
+    reached = _steps(first)
+    assert log[-1].startswith(f"stopped by SIGTERM at {reached} env steps") and 120 <= reached < 100000
