@@ -11,7 +11,8 @@ and an output irrep of type ψ is extra columns of ψ's product. So the map cost
 (or 4) multiply-adds per field pair instead of |G|² — 1/|G| of the dense product for the
 one-dimensional irreps of C_2, D_1, D_2 — plus the transforms u = Q x of the input fields and
 y = Qᵀ v of the output fields (memory-bound: sums of the coordinates' strided views for groups of
-order ≤ 4 in float32 and float64, one small product per field otherwise). Whether that pays depends on the
+order ≤ 4 in float32 and float64 — for order 4 through a butterfly's shared pair sums — one small
+product per field otherwise). Whether that pays depends on the
 machine, the precision and the batch: :func:`takes_fourier` measures it once per layer shape, batch
 and precision, cached on disk.
 
@@ -217,12 +218,73 @@ ELEMENTWISE_ORDER = 4
 class _SignSums:
     """The sums a transform with coefficient matrix S makes, planned once: by row, u_k = Σ_a S[k, a]
     x_a (the analysis), and by column, y_a = Σ_k S[k, a] v_k (the synthesis, and the analysis's
-    backward) — each as (coefficient, index) terms without the zeros, unit coefficients first."""
+    backward) — each as the pair sums it shares (:func:`_plan`) and (coefficient, index) terms
+    without the zeros, unit coefficients first."""
 
     def __init__(self, matrix: np.ndarray):
         self.matrix = matrix
-        self.rows = [_terms(row) for row in matrix]
-        self.columns = [_terms(column) for column in matrix.T]
+        self.row_pairs, self.rows = _plan(matrix)
+        self.column_pairs, self.columns = _plan(matrix.T)
+
+
+Plan = tuple[tuple[tuple[int, int, float], ...], list[tuple[tuple[float, int], ...]]]
+PAIRINGS = (((0, 1), (2, 3)), ((0, 2), (1, 3)), ((0, 3), (1, 2)))  # of four inputs
+
+
+def _plan(matrix: np.ndarray) -> Plan:
+    """Output k = Σ_a matrix[k, a] x_a in as few passes over the data as we find: each output
+    directly from the inputs, or — for four inputs — from the first stage of a butterfly, pair sums
+    p = x_i + s x_j (s = ±1) that two outputs or more share: 8 passes instead of 12 for D_2's
+    transforms, 6 instead of 8 for C_4's. The pairs (i, j, s) become inputs n, n + 1, … of the
+    outputs' (coefficient, input) terms."""
+    best: Plan = ((), [_terms(row) for row in matrix])
+    if matrix.shape[1] == 4:
+        for pairing in PAIRINGS:
+            planned = _paired(matrix, pairing)
+            if planned is not None and _passes(planned) < _passes(best):
+                best = planned
+    return best
+
+
+def _paired(matrix: np.ndarray, pairing) -> Plan | None:
+    """The outputs through the pair sums of ``pairing``; None where an output weighs a pair's two
+    inputs by different magnitudes (no shared sum then)."""
+    n = matrix.shape[1]
+    pairs, rows = [], []
+    for row in matrix:
+        terms = []
+        for i, j in pairing:
+            a, b = float(row[i]), float(row[j])
+            if a and b:
+                if abs(a) != abs(b):
+                    return None
+                pair = (i, j, b / a)
+                pairs += [pair] if pair not in pairs else []
+                terms.append((a, pair))
+            elif a or b:
+                terms.append((a or b, i if a else j))
+        rows.append(terms)
+    shared = [pair for pair in pairs if sum(t == pair for terms in rows for _, t in terms) > 1]
+    index = {pair: n + k for k, pair in enumerate(shared)}
+
+    def resolved(terms):  # a pair sum only one output reads saves nothing: it adds both inputs itself
+        out = []
+        for c, t in terms:
+            if isinstance(t, int):
+                out.append((c, t))
+            elif t in index:
+                out.append((c, index[t]))
+            else:
+                out += [(c, t[0]), (c * t[2], t[1])]
+        return tuple(sorted(out, key=lambda term: term[0] != 1))
+
+    return tuple(shared), [resolved(terms) for terms in rows]
+
+
+def _passes(plan: Plan) -> int:
+    """Passes over the data: one per pair sum, and per output one per added term (at least one)."""
+    pairs, outputs = plan
+    return len(pairs) + sum(max(1, len(terms) - 1) for terms in outputs)
 
 
 def _terms(coefficients: np.ndarray) -> tuple[tuple[float, int], ...]:
@@ -246,9 +308,14 @@ def _combine_into(out: torch.Tensor, parts, terms) -> torch.Tensor:
     return torch.add(total, parts[i_last], alpha=c_last, out=out)
 
 
+def _with_pairs(parts, pairs) -> list:
+    return [*parts, *(torch.add(parts[i], parts[j], alpha=s) for i, j, s in pairs)]
+
+
 def _synthesize(parts, sums: _SignSums) -> torch.Tensor:
     """(N, F, n) with [..., a] = Σ_k S[k, a] parts[k], parts (N, F) each."""
     y = parts[0].new_empty(*parts[0].shape, len(sums.columns))
+    parts = _with_pairs(parts, sums.column_pairs)
     for a, terms in enumerate(sums.columns):
         _combine_into(y[..., a], parts, terms)
     return y
@@ -256,7 +323,7 @@ def _synthesize(parts, sums: _SignSums) -> torch.Tensor:
 
 def _analyse(fields: torch.Tensor, sums: _SignSums) -> tuple[torch.Tensor, ...]:
     """u_k = Σ_a S[k, a] fields[..., a] for each row k of S, (N, F) each."""
-    xs = fields.unbind(-1)
+    xs = _with_pairs(fields.unbind(-1), sums.row_pairs)
     return tuple(_combine_into(fields.new_empty(fields.shape[:-1]), xs, terms) for terms in sums.rows)
 
 
@@ -396,7 +463,7 @@ def _fourier_faster(dense, fourier, pairs: int = 5) -> bool:
 
 # Part of the cache key: raised whenever the Fourier product's implementation changes, since the
 # timings that chose between it and the dense product then no longer hold.
-PRODUCT_VERSION = 4
+PRODUCT_VERSION = 5
 
 
 class _Choices:

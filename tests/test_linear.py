@@ -2,6 +2,7 @@
 import json
 from unittest import mock
 
+import numpy as np
 import pytest
 import torch
 from hypothesis import given
@@ -364,3 +365,21 @@ def test_the_fourier_product_must_win_twice_in_alternating_order():
     noisy_first_set = timer([2.0] * 5 + [1.0] * 5, [], "dense")
     assert not fourier._fourier_faster(noisy_first_set, timer([1.5] * 10, [], "fourier"))
     assert not fourier._fourier_faster(timer([1.0] * 10, [], "dense"), timer([0.96] * 10, [], "fourier"))
+
+
+@pytest.mark.parametrize("G, passes, direct", [(D(1), 2, 2), (C(2), 2, 2), (D(2), 8, 12), (C(4), 6, 8)])
+def test_the_transforms_share_a_butterflys_pair_sums(G, passes, direct):
+    """The elementwise transforms' planned sums compute exactly S x and Sᵀ v (their coefficients,
+    rebuilt from the plan, equal S's), in fewer passes over the data where four coordinates allow a
+    butterfly's first stage: D_2 8 instead of 12, C_4 6 instead of 8."""
+    from equinn.fourier import _passes, _terms
+
+    signs = EquivariantLinear(G.regular * 2, G.regular * 2).fourier.signs
+    for matrix, plan in [(signs.matrix, (signs.row_pairs, signs.rows)),
+                         (signs.matrix.T, (signs.column_pairs, signs.columns))]:
+        n = matrix.shape[1]
+        pairs, outputs = plan
+        inputs = list(np.eye(n)) + [np.eye(n)[i] + s * np.eye(n)[j] for i, j, s in pairs]
+        rebuilt = np.array([sum(c * inputs[k] for c, k in terms) for terms in outputs])
+        assert np.array_equal(rebuilt, matrix)
+        assert _passes(plan) == passes and _passes(((), [_terms(row) for row in matrix])) == direct
