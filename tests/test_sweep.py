@@ -17,7 +17,9 @@ from dreamer.storage import read_jsonl
 
 from test_train import TINY
 
-SMALL_RUNS = [*(a for a in TINY if not a.startswith(("threads=", "steps="))), "eval_every=40"]
+# Without ``threads``, so that the launcher sets it from ``cpus``: one, this xdist worker's share of the
+# cores (two runs of two OpenMP threads each on two cores slow each other tens of times).
+SMALL_RUNS = [*(a for a in TINY if not a.startswith(("threads=", "steps="))), "eval_every=40", "cpus=1"]
 
 
 def _steps(run):
@@ -34,7 +36,7 @@ def _sweep(args):
 def test_two_runs_through_a_launcher_then_nothing_to_do(tmp_path, launcher):
     out = tmp_path / "sweep"
     args = ["tasks=cartpole_swingup", "agents=equidreamer,dreamer_plus", "seeds=0", f"out={out}",
-            f"launcher={launcher}", "cpus=1", "parallel=2", "time_min=10", *SMALL_RUNS, "steps=80"]
+            f"launcher={launcher}", "parallel=2", "time_min=10", *SMALL_RUNS, "steps=80"]
     assert _sweep(args) == {"runs": 2, "launched": 2, "failed": []}
     runs = sorted((out / "runs").iterdir())
     assert [r.name for r in runs] == ["cartpole_swingup-dreamer_plus-s0", "cartpole_swingup-equidreamer-s0"]
