@@ -10,7 +10,6 @@ every output directly from the coordinates, in alternating order; medians of ``-
 """
 from __future__ import annotations
 
-import copy
 import datetime
 import statistics
 import sys
@@ -20,21 +19,13 @@ from pathlib import Path
 import torch
 
 from equinn import EquivariantLinear
-from equinn.fourier import _passes, _terms, set_block_product
+from equinn.fourier import _passes, _SignSums, set_block_product
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import arguments, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 
 ROWS, FIELDS = 16384, 256
-
-
-def direct(sums):
-    """``sums`` with every output summed straight from the coordinates (no shared pair sums)."""
-    plain = copy.copy(sums)
-    plain.row_pairs, plain.rows = (), [_terms(row) for row in sums.matrix]
-    plain.column_pairs, plain.columns = (), [_terms(column) for column in sums.matrix.T]
-    return plain
 
 
 def step(layer, x) -> None:
@@ -65,7 +56,8 @@ def main() -> int:
             layer(x)  # builds the layer's product
         plain = layers["direct"].fourier
         planned_passes = _passes((plain.signs.row_pairs, plain.signs.rows))
-        plain.signs, plain.signs_in = direct(plain.signs), direct(plain.signs_in)
+        direct = [_SignSums(sums.matrix, pairings=()) for sums in (plain.signs, plain.signs_in)]
+        plain.signs, plain.signs_in = direct
         direct_passes = _passes((plain.signs.row_pairs, plain.signs.rows))
         torch.testing.assert_close(layers["planned"](x), layers["direct"](x))  # the same map
 

@@ -115,8 +115,8 @@ def _local(runs: dict, parallel: int, log) -> dict:
         while pending or active:
             if stop.received and not passed_on:
                 passed_on = True
-                log(f"{stop.received.name}: passed on to {len(active)} running runs, {len(pending)} not "
-                    "started; rerun the same command to resume them all")
+                log(f"{stop.received.name}: passed on to the running runs ({len(active)}), "
+                    f"{len(pending)} not started; rerun the same command to resume them all")
                 for proc, _ in active.values():
                     proc.send_signal(stop.received)
                 pending = []

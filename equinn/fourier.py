@@ -219,30 +219,33 @@ class _SignSums:
     """The sums a transform with coefficient matrix S makes, planned once: by row, u_k = Σ_a S[k, a]
     x_a (the analysis), and by column, y_a = Σ_k S[k, a] v_k (the synthesis, and the analysis's
     backward) — each as the pair sums it shares (:func:`_plan`) and (coefficient, index) terms
-    without the zeros, unit coefficients first."""
+    without the zeros, unit coefficients first. ``pairings=()`` sums every output straight from the
+    coordinates."""
 
-    def __init__(self, matrix: np.ndarray):
+    def __init__(self, matrix: np.ndarray, pairings=None):
         self.matrix = matrix
-        self.row_pairs, self.rows = _plan(matrix)
-        self.column_pairs, self.columns = _plan(matrix.T)
+        self.row_pairs, self.rows = _plan(matrix, pairings)
+        self.column_pairs, self.columns = _plan(matrix.T, pairings)
 
 
 Plan = tuple[tuple[tuple[int, int, float], ...], list[tuple[tuple[float, int], ...]]]
 PAIRINGS = (((0, 1), (2, 3)), ((0, 2), (1, 3)), ((0, 3), (1, 2)))  # of four inputs
 
 
-def _plan(matrix: np.ndarray) -> Plan:
+def _plan(matrix: np.ndarray, pairings=None) -> Plan:
     """Output k = Σ_a matrix[k, a] x_a in as few passes over the data as we find: each output
     directly from the inputs, or — for four inputs — from the first stage of a butterfly, pair sums
     p = x_i + s x_j (s = ±1) that two outputs or more share: 8 passes instead of 12 for D_2's
     transforms, 6 instead of 8 for C_4's. The pairs (i, j, s) become inputs n, n + 1, … of the
-    outputs' (coefficient, input) terms."""
+    outputs' (coefficient, input) terms. ``pairings`` (default: :data:`PAIRINGS` for four inputs,
+    none otherwise) are the butterflies tried; ``()`` gives the direct plan."""
     best: Plan = ((), [_terms(row) for row in matrix])
-    if matrix.shape[1] == 4:
-        for pairing in PAIRINGS:
-            planned = _paired(matrix, pairing)
-            if planned is not None and _passes(planned) < _passes(best):
-                best = planned
+    if pairings is None:
+        pairings = PAIRINGS if matrix.shape[1] == 4 else ()
+    for pairing in pairings:
+        planned = _paired(matrix, pairing)
+        if planned is not None and _passes(planned) < _passes(best):
+            best = planned
     return best
 
 

@@ -372,7 +372,7 @@ def test_the_transforms_share_a_butterflys_pair_sums(G, passes, direct):
     """The elementwise transforms' planned sums compute exactly S x and Sᵀ v (their coefficients,
     rebuilt from the plan, equal S's), in fewer passes over the data where four coordinates allow a
     butterfly's first stage: D_2 8 instead of 12, C_4 6 instead of 8."""
-    from equinn.fourier import _passes, _terms
+    from equinn.fourier import _passes, _plan
 
     signs = EquivariantLinear(G.regular * 2, G.regular * 2).fourier.signs
     for matrix, plan in [(signs.matrix, (signs.row_pairs, signs.rows)),
@@ -382,4 +382,4 @@ def test_the_transforms_share_a_butterflys_pair_sums(G, passes, direct):
         inputs = list(np.eye(n)) + [np.eye(n)[i] + s * np.eye(n)[j] for i, j, s in pairs]
         rebuilt = np.array([sum(c * inputs[k] for c, k in terms) for terms in outputs])
         assert np.array_equal(rebuilt, matrix)
-        assert _passes(plan) == passes and _passes(((), [_terms(row) for row in matrix])) == direct
+        assert _passes(plan) == passes and _passes(_plan(matrix, pairings=())) == direct

@@ -109,7 +109,7 @@ def test_a_stop_signal_to_a_local_sweep_stops_its_runs_at_checkpoints(tmp_path):
     assert proc.returncode == 1, stderr[-3000:]  # runs that did not finish
     assert json.loads(stdout.strip().splitlines()[-1]) == {
         "runs": 2, "launched": 1, "failed": ["cartpole_swingup-equidreamer-s0"]}
-    assert "SIGTERM: passed on to 1 running runs, 1 not started" in stderr
+    assert "SIGTERM: passed on to the running runs (1), 1 not started" in stderr
     assert "exit 143" in stderr and not (out / "runs" / "cartpole_swingup-equidreamer-s1").exists()
     log = (first / "train.log").read_text().strip().splitlines()
     reached = _steps(first)
