@@ -79,6 +79,8 @@ def test_user_errors_name_the_choices():
         manipulation.make("block_pushing")
     with pytest.raises(envs.UserError, match="action_repeat"):
         manipulation.make("block_pulling", frame_skip=2)
+    with pytest.raises(envs.UserError, match="max_steps must be an integer >= 1, got 0"):
+        manipulation.make("block_pulling", max_steps=0)
     with pytest.raises(envs.UserError, match="C_1, C_2, C_4"):
         manipulation.make("block_pulling", D(1))
     with pytest.raises(envs.UserError, match="at least 1"):

@@ -21,6 +21,7 @@ import gymnasium as gym
 from cli import UserError
 from groups import C, Group, group_from_name
 
+from ..options import check_options
 from .domains import DOMAINS, PAPER_TASKS, SPLIT, TASKS
 
 # Headless rendering unless the user chose a backend; set here, before any submodule imports MuJoCo.
@@ -40,14 +41,7 @@ def make(task: str, group: Group | str | None = None, **options):
     """
     if task not in SPLIT:
         raise UserError(f"unknown DMC task {task!r}; valid tasks: {', '.join(TASKS)}")
-    unknown = sorted(set(options) - set(OPTIONS))
-    if unknown:
-        raise UserError(f"unknown option(s) {', '.join(unknown)} for {task}; "
-                        f"valid options: {', '.join(OPTIONS)}")
-    for name in ("action_repeat", "image_size"):
-        value = options.get(name, 1)
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise UserError(f"{name} must be an integer >= 1, got {value!r}")
+    check_options(task, options, OPTIONS, integers=("action_repeat", "image_size"))
     if not isinstance(options.get("exact_symmetry", False), bool):
         raise UserError(f"exact_symmetry must be True or False, got {options['exact_symmetry']!r}")
     if options.get("render_mode") not in (None, "rgb_array"):

@@ -19,6 +19,8 @@ import gymnasium as gym
 
 from cli import UserError
 
+from ..options import check_options
+
 TASKS = ("block_pulling", "block_pulling_pomdp", "drawer_opening")
 OPTIONS = ("image_size", "max_steps", "action_repeat")
 ACTION_REPEAT = 1  # each action is one gripper move (BulletArm)
@@ -35,13 +37,7 @@ def make(task: str, group=None, **options):
 
     if task not in TASKS:
         raise UserError(f"unknown manipulation task {task!r}; valid tasks: {', '.join(TASKS)}")
-    unknown = sorted(set(options) - set(OPTIONS))
-    if unknown:
-        raise UserError(f"unknown option(s) {', '.join(unknown)} for {task}; "
-                        f"valid options: {', '.join(OPTIONS)}")
-    for name, value in options.items():
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise UserError(f"option {name} must be a positive integer, got {value!r}")
+    check_options(task, options, OPTIONS, integers=OPTIONS)
     symmetry = SYMMETRY
     if group is not None:
         try:
