@@ -31,23 +31,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from groups import Representation, component_basis
+from groups import Representation, check_same_group, component_basis
 
 
 class BlockExpansion:
     """The linear map coefficients (n_coefficients,) → W (ρ_out.dim, ρ_in.dim) onto Hom_G(ρ_in, ρ_out)."""
 
     def __init__(self, rho_in: Representation, rho_out: Representation):
-        if not isinstance(rho_in, Representation) or not isinstance(rho_out, Representation):
-            raise TypeError(
-                "rho_in and rho_out must be groups.Representation objects, got "
-                f"{type(rho_in).__name__} and {type(rho_out).__name__}"
-            )
-        if rho_in.group is not rho_out.group:
-            raise ValueError(
-                f"rho_in is a representation of {rho_in.group} but rho_out of {rho_out.group}; "
-                "an equivariant layer maps between representations of one group"
-            )
+        check_same_group(rho_in, rho_out)
         self.rho_in, self.rho_out = rho_in, rho_out
         in_types, in_perm = _group_by_type(rho_in)
         out_types, out_perm = _group_by_type(rho_out)

@@ -9,7 +9,7 @@
 from .group import C, D, Group, GroupElement, cyclic_group, dihedral_group, group_from_name
 from .fourier import IrrepBlock, fourier_basis, irrep_type
 from .image import EXACT_IMAGE_ORDERS, check_image_group, transform_image
-from .intertwiner import component_basis, intertwiner_basis, intertwiner_dim
+from .intertwiner import check_same_group, component_basis, intertwiner_basis, intertwiner_dim
 from .representation import Representation, character_inner, direct_sum, endomorphism_dim
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "intertwiner_basis",
     "intertwiner_dim",
     "component_basis",
+    "check_same_group",
     "fourier_basis",
     "irrep_type",
     "IrrepBlock",

@@ -28,7 +28,7 @@ def intertwiner_basis(rho_in: Representation, rho_out: Representation) -> np.nda
     K equals Σ_ψ m_in(ψ)·m_out(ψ)·dim End(ψ) (see :func:`intertwiner_dim`). The result is dense;
     layers use :func:`component_basis` per component pair instead of materialising it.
     """
-    _check_same_group(rho_in, rho_out)
+    check_same_group(rho_in, rho_out)
     pieces = []
     for co, oo in zip(rho_out.components, rho_out.offsets):
         for ci, oi in zip(rho_in.components, rho_in.offsets):
@@ -43,7 +43,7 @@ def intertwiner_basis(rho_in: Representation, rho_out: Representation) -> np.nda
 
 def intertwiner_dim(rho_in: Representation, rho_out: Representation) -> int:
     """The character formula Σ_ψ m_in(ψ)·m_out(ψ)·dim End(ψ)."""
-    _check_same_group(rho_in, rho_out)
+    check_same_group(rho_in, rho_out)
     m_in, m_out = rho_in.multiplicities(), rho_out.multiplicities()
     return sum(m * m_out.get(psi, 0) * endomorphism_dim(psi) for psi, m in m_in.items())
 
@@ -51,7 +51,7 @@ def intertwiner_dim(rho_in: Representation, rho_out: Representation) -> int:
 @functools.lru_cache(maxsize=None)
 def component_basis(rho_in: Representation, rho_out: Representation) -> np.ndarray:
     """Basis (K, d_out, d_in) of Hom_G between two atomic representations; cached, read-only."""
-    _check_same_group(rho_in, rho_out)
+    check_same_group(rho_in, rho_out)
     if rho_in.is_monomial and rho_out.is_monomial:
         basis = _orbit_basis(rho_in, rho_out)
     else:
@@ -101,7 +101,8 @@ def _nullspace_basis(rho_in: Representation, rho_out: Representation) -> np.ndar
     return null.reshape(-1, d_out, d_in)
 
 
-def _check_same_group(rho_in: Representation, rho_out: Representation) -> None:
+def check_same_group(rho_in: Representation, rho_out: Representation) -> None:
+    """A TypeError unless both are Representations, a ValueError unless of the same group."""
     if not isinstance(rho_in, Representation) or not isinstance(rho_out, Representation):
         raise TypeError(
             "expected two groups.Representation objects, "

@@ -156,7 +156,7 @@ def test_expand_once_shares_one_expansion_and_keeps_gradients():
 
 
 def test_bad_construction_names_the_problem():
-    with pytest.raises(ValueError, match="D_2 but rho_out of C_4"):
+    with pytest.raises(ValueError, match=r"different groups \(D_2 and C_4\)"):
         EquivariantLinear(D(2).regular, C(4).regular)
     with pytest.raises(TypeError, match="groups.Representation"):
         EquivariantLinear(16, D(2).regular)
