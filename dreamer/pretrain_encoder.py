@@ -13,6 +13,12 @@ target are — and contrastive training with crop/shift augmentations is built t
 that; reconstruction keeps it, needs no augmentation design, and is stable on a CPU budget. Each
 frame is moved by a random element of the task's group, since frame averaging feeds ψ every
 transformed view. The result is cached by task and settings (:func:`cache_path`).
+
+Pretraining runs on one CPU thread, whatever the caller's: the convolutions' sums round differently
+with the work split over two threads, and 400 Adam steps carry that into every weight (on a 2-core
+AMD EPYC three steps already gave other weights at 2 threads than at 1), so a run with ``threads=1``,
+one with ``threads=2`` and this command would each have made another ψ. One thread costs ~1.5× the
+time on 2 cores (~4 min for the defaults), once per task and settings.
 """
 from __future__ import annotations
 
@@ -68,8 +74,17 @@ def collect_frames(env, n: int, seed: int, source: str = "policy") -> torch.Tens
 
 
 def pretrain(task: str, cfg: EncoderConfig, path: Path, env=None, log=print) -> Path:
-    """Train ψ on frames of ``env`` (default: ``task`` built for the purpose) and save it to ``path``
-    (atomically: a crash leaves no half-written file)."""
+    """Train ψ on frames of ``env`` (default: ``task`` built for the purpose) on one thread (see the
+    module docstring) and save it to ``path`` (atomically: a crash leaves no half-written file)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _pretrain(task, cfg, path, env, log)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _pretrain(task: str, cfg: EncoderConfig, path: Path, env, log) -> Path:
     torch.manual_seed(cfg.seed)
     start = time.perf_counter()
     own = env is None
@@ -82,7 +97,7 @@ def pretrain(task: str, cfg: EncoderConfig, path: Path, env=None, log=print) -> 
             env.close()
     log(f"pretraining the in-domain encoder for {task}: {cfg.pretrain_frames} frames "
         f"({cfg.pretrain_source}), "
-        f"{cfg.pretrain_steps} steps")
+        f"{cfg.pretrain_steps} steps, 1 thread")
     net = Upsampled(ResNet18(), cfg.resolution)
     decoder = ConvDecoder(ResNet18.out_dim, (frames.shape[1], 32, 32), depth=16)
     opt = torch.optim.Adam([*net.parameters(), *decoder.parameters()], lr=cfg.pretrain_lr)

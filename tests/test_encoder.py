@@ -129,6 +129,25 @@ def test_default_offline_path_builds_and_then_reuses_the_in_domain_encoder(offli
                 cache_path(cfg, "reacher_easy")}) == 3
 
 
+def test_pretraining_does_not_depend_on_the_callers_threads(tmp_path):
+    """ψ is pretrained on one thread whatever the caller runs on (two threads' sums round otherwise),
+    and the caller's thread count comes back."""
+    from dreamer.pretrain_encoder import pretrain
+
+    cfg = EncoderConfig(weights="in_domain", pretrain_frames=16, pretrain_steps=3, pretrain_batch=4)
+    before, weights = torch.get_num_threads(), []
+    try:
+        for threads in (2, 1):
+            torch.set_num_threads(threads)
+            path = pretrain("cartpole_swingup", cfg, tmp_path / f"psi-{threads}.pt", log=lambda msg: None)
+            assert torch.get_num_threads() == threads
+            weights.append(torch.load(path, weights_only=True)["state_dict"])
+    finally:
+        torch.set_num_threads(before)
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
 def test_pretrain_cli_rejects_bad_input(capsys):
     from dreamer.pretrain_encoder import main
 
