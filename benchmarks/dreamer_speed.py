@@ -1,6 +1,7 @@
 """Cost of one update on this machine, per group and precision, and the parameter counts of table 1.
 
-    python benchmarks/dreamer_speed.py [--recipe NAME] [--agents KIND,...] [--peer-python VENV/bin/python]
+    python benchmarks/dreamer_speed.py [--recipe NAME] [--agents KIND,...] [--imag-last K,...]
+                                       [--peer-python VENV/bin/python]
         # writes benchmarks/results/dreamer_speed.md
 
 Batch 16 × 64 of cached embeddings (512 regular fields, as the frame-averaged ResNet-18 gives),
@@ -12,8 +13,10 @@ EquiDreamer on a D_1 task (cartpole), a D_2 task (reacher) and a C_4 task (manip
 Dreamer+ (C_1 at equal parameter count, the paper's ablation), the equivariant SwAV agent on D_1 and
 the DreamerV3 baseline (both read a batch of 64×64 frames: they train their encoders; DreamerV3 also
 reconstructs the frames), each in both precisions (``--agents`` keeps the rows of those agent
-kinds, and Dreamer+'s, the base of the ratios). Every layer out of regular fields takes the product
-that ``equinn.fourier`` measured faster here.
+kinds, and Dreamer+'s, the base of the ratios). ``--imag-last`` adds, for each K, every model again
+with ``model.imag_last=K`` (imagination from the last K steps of each window, 16·K states), timed in
+the same rounds. Every layer out of regular fields takes the product that ``equinn.fourier``
+measured faster here.
 With ``--peer-python``, SheepRL's DreamerV3 update (``benchmarks/peers.py``, run in that venv: it
 cannot share ours) is timed in the same run, after ours, with the same threads and allocator setting.
 """
@@ -65,6 +68,17 @@ def agent_kinds(text: str) -> tuple[str, ...]:
         raise argparse.ArgumentTypeError(f"unknown agent kind {','.join(unknown) or text!r}; "
                                          f"valid: {', '.join(KINDS)}")
     return kinds
+
+
+def counts(text: str) -> tuple[int, ...]:
+    """``--imag-last``: comma-separated step counts, each from 1 to the window's 64."""
+    try:
+        values = tuple(int(k) for k in text.split(",") if k)
+    except ValueError:
+        values = ()
+    if not values or not all(1 <= k <= 64 for k in values):
+        raise argparse.ArgumentTypeError(f"expected step counts from 1 to 64, e.g. 16,32; got {text!r}")
+    return values
 
 
 def batch_for(agent: Agent, B: int = 16, T: int = 64) -> dict:
@@ -153,16 +167,21 @@ def main() -> int:
         parser.add_argument("--recipe", default=TrainConfig.recipe, choices=list(RECIPES))
         parser.add_argument("--agents", type=agent_kinds, default=KINDS,
                             help=f"comma-separated agent kinds to time (default: all of {','.join(KINDS)})")
+        parser.add_argument("--imag-last", type=counts, default=(),
+                            help="also time every model with model.imag_last=K, for each K of K,...")
 
     args = arguments(__doc__, "dreamer_speed", rounds=5, extra=extra)
     cfg = recipe(args.recipe)
-    timed = [c for c in CONTENDERS if c[1] in ("dreamer_plus", *args.agents)]
+    chosen = [c for c in CONTENDERS if c[1] in ("dreamer_plus", *args.agents)]
+    timed = [(name, kind, symmetry, cfg) for name, kind, symmetry in chosen]
+    timed += [(f"{name}, imag_last={k}", kind, symmetry, cfg.replace(imag_last=k))
+              for k in args.imag_last for name, kind, symmetry in chosen]
     rows, rates = {}, {}
     for dtype in args.precisions:
         contenders = {}
-        for name, kind, symmetry in timed:
+        for name, kind, symmetry, model_cfg in timed:
             torch.manual_seed(0)
-            agent = Agent(kind, symmetry, cfg, rho_embed=resnet_embedding(kind, symmetry),
+            agent = Agent(kind, symmetry, model_cfg, rho_embed=resnet_embedding(kind, symmetry),
                           compute_dtype=dtype)
             contenders[name] = (agent, batch_for(agent))
         before = gemm_rate(dtype)
@@ -179,7 +198,8 @@ def main() -> int:
         "",
         f"{provenance(*torch_details())} "
         f"(medians of rounds that take every model in turn; recipe {args.recipe}; batch 16 × 64, "
-        "imagination 15 steps from 1024 states; "
+        "imagination 15 steps from 1024 states"
+        + (" (from 16·K where a row says imag_last=K)" if args.imag_last else "") + "; "
         "glibc keeps freed memory, as in training).",
         "",
         *precision_lines(args),
@@ -192,7 +212,7 @@ def main() -> int:
     ]
     for dtype in args.precisions:
         base = sum(rows[CONTENDERS[0][0], dtype][:2])
-        for name, _, _ in timed:
+        for name, *_ in timed:
             wm, ac, flops = rows[name, dtype]
             floor = flops / rates[dtype]
             lines.append(f"| {name} | {label(dtype)} | {wm:.3f} s | {ac:.3f} s | {wm + ac:.3f} s | "

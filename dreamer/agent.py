@@ -125,11 +125,18 @@ class Agent(nn.Module):
         with self.autocast():
             return self.world_model.term_gradient_norms(batch)
 
-    def train_actor_critic(self, post: State, batch: dict) -> dict:
-        """One update from imagination out of every posterior state (T, B) of ``batch``."""
+    def actor_critic_loss(self, post: State, batch: dict, noise: dict | None = None):
+        """Actor and critic losses from imagination out of the posterior states (T, B) of ``batch``:
+        every one, or the last ``imag_last`` steps of each window (``noise`` as
+        :meth:`ActorCritic.loss`'s, for exact tests)."""
+        starts = post.last(self.cfg.imag_last)
         with self.autocast():
-            actor_loss, critic_loss, metrics = self.actor_critic.loss(self.world_model, post.flatten(),
-                                                                      replay=replayed(post, batch))
+            return self.actor_critic.loss(self.world_model, starts.flatten(), noise=noise,
+                                          replay=replayed(starts, batch))
+
+    def train_actor_critic(self, post: State, batch: dict) -> dict:
+        """One update of the actor and the critic (:meth:`actor_critic_loss`)."""
+        actor_loss, critic_loss, metrics = self.actor_critic_loss(post, batch)
         self.actor_opt.zero_grad(set_to_none=True)
         self.critic_opt.zero_grad(set_to_none=True)
         ac = self.actor_critic
@@ -157,7 +164,7 @@ class Agent(nn.Module):
 def replayed(post: State, batch: dict) -> dict:
     """The replayed sequences that the actor-critic's repval term reads: the posterior features
     (T, B, F) and the rewards, continue flags and episode starts of the last T steps of ``batch``
-    (those after its burn-in), time-major."""
+    (the states' own: those after its burn-in, or the ``imag_last`` of them), time-major."""
     dtype = torch.promote_types(post.feat.dtype, torch.float32)
     T = post.feat.shape[0]
     keys = ("reward", "cont", "is_first")

@@ -70,6 +70,11 @@ class ModelConfig:
     free_nats: float = 1.0
     # behaviour (§4.2)
     horizon: int = 15         # imagination horizon
+    # imagination starts from the last K steps of each replayed window (the 2024 DreamerV3's
+    # imag_last), 0: from every step (table 2 and both releases' defaults). The actor-critic update,
+    # most of an update's cost, shrinks by length/K, and its starts are the posteriors furthest from
+    # each window's zero initial state; repval reads the same K steps
+    imag_last: int = 0
     gamma: float = 0.99       # table 2
     lam: float = 0.9          # TD(λ), table 2
     entropy: float = 3e-4     # DreamerV3's actor entropy scale η
@@ -120,6 +125,9 @@ class ModelConfig:
             raise ValueError(f"field_multiple must be a positive integer, got {self.field_multiple!r}")
         if self.burn_in < 0:
             raise ValueError(f"burn_in must be a count of steps >= 0, got {self.burn_in!r}")
+        if self.imag_last < 0:
+            raise ValueError(f"imag_last must be a count of steps >= 0 (0: every step), "
+                             f"got {self.imag_last!r}")
         for name, valid in (("critic_target", CRITIC_TARGETS), ("actor_grad", ACTOR_GRADS)):
             if getattr(self, name) not in valid:
                 raise ValueError(f"{name} must be one of {', '.join(valid)}, got {getattr(self, name)!r}")
@@ -264,6 +272,9 @@ class TrainConfig:
             raise cli.UserError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         cli.at_least(self, 1, ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every",
                                "log_every", "action_repeat", "max_nonfinite"))
+        if self.model.imag_last > self.length:
+            raise cli.UserError(f"model.imag_last must be at most length ({self.length}) steps "
+                                f"(0: every step), got {self.model.imag_last}")
         if not 0.0 <= self.prefill_expert <= 1.0:
             raise cli.UserError(f"prefill_expert is a share of episodes in [0, 1], got {self.prefill_expert}")
         if self.exact_symmetry and "exact_symmetry" not in envs.family(self.task).OPTIONS:

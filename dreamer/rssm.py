@@ -42,6 +42,10 @@ class State:
     def detach(self) -> "State":
         return State(*(t.detach() for t in (self.h, self.z, self.mean, self.std)))
 
+    def last(self, steps: int) -> "State":
+        """The last ``steps`` of time-major states (T, B, …); all of them for 0."""
+        return State(*(t[-steps:] for t in (self.h, self.z, self.mean, self.std))) if steps else self
+
     def flatten(self) -> "State":
         """(T, B, …) → (T·B, …): every posterior state becomes a start of imagination."""
         return State(*(t.flatten(0, 1) for t in (self.h, self.z, self.mean, self.std)))

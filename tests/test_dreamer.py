@@ -184,8 +184,7 @@ def _losses(agent, batch, post_noise, imag_noise):
     ac.return_scale.fill_(1.0)
     with agent.autocast():
         wm_loss, _, post = wm.loss(batch, noise=post_noise)
-        replay = replayed(post, batch)
-        actor_loss, critic_loss, metrics = ac.loss(wm, post.flatten(), noise=imag_noise, replay=replay)
+    actor_loss, critic_loss, metrics = agent.actor_critic_loss(post, batch, noise=imag_noise)
     assert all(x.dtype == torch.float32 for x in (wm_loss, actor_loss, critic_loss))  # losses in float32
     scale = metrics["advantage_abs"].item()
     if agent.cfg.actor_grad == "reinforce":
@@ -199,7 +198,8 @@ def _assert_losses_invariant(agent, batch, rtol, what="", vector=False):
     bound; with ``vector`` the three together within the bound of their vector too."""
     rssm = agent.world_model.rssm
     B, T = batch["reward"].shape
-    H, N = agent.cfg.horizon, B * (T - agent.cfg.burn_in)  # imagination starts from the trained steps
+    # imagination starts from the trained steps, or their last imag_last
+    H, N = agent.cfg.horizon, B * (agent.cfg.imag_last or T - agent.cfg.burn_in)
     noise = torch.randn(T, B, rssm.rho_stoch.dim)
     ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim),
                 "action": torch.randn(H, N, rssm.rho_action.dim)}
@@ -334,6 +334,15 @@ def test_total_loss_is_invariant_for_every_recipe(name, recipe_name):
     transformed batch equal the original's, in float32 to rounding."""
     agent = _agent(name, cfg=small(recipe(recipe_name)))
     _assert_losses_invariant(agent, _batch(agent), RTOL, f"{recipe_name}: ")
+
+
+@pytest.mark.parametrize("name", SYMMETRIES)
+def test_total_loss_with_imagination_from_the_last_steps_is_invariant(name):
+    """Starting imagination (and repval) from the last steps of each window only selects states, each
+    an equivariant function of the batch: the losses of a transformed batch equal the original's,
+    in float32 to rounding (with repval, which reads the same steps)."""
+    agent = _agent(name, cfg=SMALL.replace(imag_last=2, repval=0.3, critic_target="online"))
+    _assert_losses_invariant(agent, _batch(agent), RTOL, "imag_last: ")
 
 
 @pytest.mark.parametrize("name", SYMMETRIES)

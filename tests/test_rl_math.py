@@ -229,6 +229,31 @@ def test_backprop_actor_gradient_runs_through_the_dynamics():
     assert metrics["grad_norm/actor"] > 0
 
 
+def test_imag_last_starts_imagination_and_repval_from_the_last_steps():
+    K = 2
+    agent = _agent("cartpole D_1", cfg=SMALL.replace(imag_last=K, repval=0.3))
+    batch = _batch(agent)
+    _, _, post = agent.world_model.loss(batch)
+    post = post.detach()
+    seen = {}
+    original = agent.actor_critic.loss
+
+    def spy(wm, start, noise=None, replay=None):
+        seen.update(start=start, replay=replay)
+        return original(wm, start, noise=noise, replay=replay)
+
+    with mock.patch.object(agent.actor_critic, "loss", spy):
+        metrics = agent.train_actor_critic(post, batch)
+    B = batch["reward"].shape[0]
+    assert seen["start"].h.shape[0] == K * B
+    for name in ("h", "z", "mean", "std"):  # the last K steps of every window, time-major
+        assert torch.equal(getattr(seen["start"], name), getattr(post, name)[-K:].flatten(0, 1))
+    assert torch.equal(seen["replay"]["feat"], post.feat[-K:])
+    for key in ("reward", "cont", "is_first"):
+        assert torch.equal(seen["replay"][key], batch[key][:, -K:].transpose(0, 1).float())
+    assert "loss/repval" in metrics and metrics["grad_norm/critic"] > 0
+
+
 def test_reinforce_actor_gradient_needs_no_graph_through_the_dynamics():
     agent = _agent("cartpole D_1")
     wm, ac = agent.world_model, agent.actor_critic
