@@ -39,7 +39,7 @@ from cli import UserError
 
 from .config import AGENTS, TrainConfig
 from .launch import listed
-from .runs import read_metrics, read_sittings
+from .runs import column, read_run
 
 BUDGETS = (50_000, 100_000)
 WINDOW = 10           # evaluations in the rolling mean of a curve (fig. 4)
@@ -51,26 +51,39 @@ BOOKKEEPING = {"steps", "eval_every", "eval_episodes", "eval_video", "checkpoint
                "device", "diagnose", "max_nonfinite"}
 
 
+def run_folders(folder: Path) -> list[Path]:
+    """The runs a folder holds: a sweep folder's runs that have metrics, or — where the runs are gone
+    and their reports were kept, as in ``results/`` — the run reports in its subfolders
+    (``python -m dreamer.report logdir=… out=<folder>/<name>``)."""
+    if (folder / "sweep.json").is_file():
+        names = json.loads((folder / "sweep.json").read_text())["runs"]
+        return [folder / "runs" / n for n in names if (folder / "runs" / n / "metrics.jsonl").is_file()]
+    reports = sorted(d.parent for d in folder.glob("*/summary.json") if (d.parent / "config.json").is_file())
+    if not reports:
+        raise UserError(f"{folder} is neither a sweep folder (sweep.json: python -m dreamer.sweep) "
+                        "nor a folder of run reports (python -m dreamer.report)")
+    return reports
+
+
 def load(sweeps: list[Path], tasks: list[str] | None = None, agents: list[str] | None = None) -> list[dict]:
-    """Every run of the sweep folders that has metrics (of ``tasks`` and ``agents`` only, where given):
+    """Every run of the folders (:func:`run_folders`; of ``tasks`` and ``agents`` only, where given):
     its task, agent, seed, config, rows, sittings, and the label of its arm: the agent and the settings
-    that tell it apart from the other runs."""
-    runs = []
+    that tell it apart from the other runs. A run named twice (its folder and its report) counts once,
+    as far as it got."""
+    found: dict[str, dict] = {}
     for sweep in sweeps:
-        path = sweep / "sweep.json"
-        if not path.is_file():
-            raise UserError(f"{sweep} is not a sweep folder (no sweep.json); run python -m dreamer.sweep "
-                            "first")
-        for name in json.loads(path.read_text())["runs"]:
-            logdir = sweep / "runs" / name
-            if not (logdir / "metrics.jsonl").is_file():
-                continue
-            config, rows = read_metrics(logdir)
+        for folder in run_folders(sweep):
+            config, rows, sittings = read_run(folder)
             if (tasks and config["task"] not in tasks) or (agents and config["agent"] not in agents):
                 continue
-            runs.append({"name": name, "logdir": str(logdir), "task": config["task"],
-                         "agent": config["agent"], "seed": config["seed"], "config": config, "rows": rows,
-                         "sittings": read_sittings(logdir)})
+            run = {"name": folder.name, "logdir": str(folder), "task": config["task"],
+                   "agent": config["agent"], "seed": config["seed"], "config": config, "rows": rows,
+                   "sittings": sittings}
+            key = json.dumps({k: v for k, v in config.items() if k not in ("logdir", "progress", "threads")},
+                             sort_keys=True)
+            if key not in found or _reached(run) > _reached(found[key]):
+                found[key] = run
+    runs = list(found.values())
     if not runs:
         raise UserError(f"no run of {', '.join(map(str, sweeps))} has metrics yet"
                         + (" (of the tasks and agents chosen)" if tasks or agents else ""))
@@ -85,6 +98,11 @@ def load(sweeps: list[Path], tasks: list[str] | None = None, agents: list[str] |
 
 
 _DEFAULT = object()  # a setting a run left at its default
+EVAL, TRAIN = column("eval/return"), column("train/return")  # the rows' keys (dreamer.runs.read_run)
+
+
+def _reached(run: dict) -> int:
+    return max((r["env_steps"] for r in run["rows"]), default=0)
 
 
 def _cli(value) -> str:
@@ -97,8 +115,8 @@ def _cli(value) -> str:
 
 
 def evaluations(run: dict) -> tuple[np.ndarray, np.ndarray]:
-    rows = [r for r in run["rows"] if "eval/return" in r]
-    return np.array([r["env_steps"] for r in rows]), np.array([r["eval/return"] for r in rows])
+    rows = [r for r in run["rows"] if EVAL in r]
+    return np.array([r["env_steps"] for r in rows]), np.array([r[EVAL] for r in rows])
 
 
 def rolling(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
@@ -145,12 +163,11 @@ def at_budget(run: dict, budget: int) -> tuple[float | None, float | None]:
     """(evaluation return at ``budget``, mean training-episode return over the 10k env steps before it);
     None where the run has not reached the budget."""
     steps, values = evaluations(run)
-    reached = max((r["env_steps"] for r in run["rows"]), default=0)
+    reached = _reached(run)
     if reached < budget:
         return None, None
     at = values[steps <= budget]
-    train = [r["train/return"] for r in run["rows"]
-             if "train/return" in r and budget - TRAIN_WINDOW < r["env_steps"] <= budget]
+    train = [r[TRAIN] for r in run["rows"] if TRAIN in r and budget - TRAIN_WINDOW < r["env_steps"] <= budget]
     return (float(at[-1]) if len(at) else None), (float(np.mean(train)) if train else None)
 
 
@@ -165,7 +182,7 @@ def references() -> dict[tuple[str, int], list[dict]]:
 
 def table(runs: list[dict]) -> tuple[list[str], list[list]]:
     """Markdown lines and CSV rows of the per-task table (see the module docstring)."""
-    reached = [max((r["env_steps"] for r in run["rows"]), default=0) for run in runs]
+    reached = [_reached(run) for run in runs]
     budgets = sorted({*(b for b in BUDGETS if b <= max(reached)), min(reached)})
     refs, lines, rows = references(), [], []
     lines += ["| task | env steps | agent | seeds | eval return | train return (last 10k) |",
@@ -208,7 +225,7 @@ def aggregates(runs: list[dict], reps: int = 2000) -> tuple[list[str], list[list
     others = sorted({r["task"] for r in runs} - set(tasks))
     left_out = f" Left out, not run by every agent: {', '.join(others)}." if others else ""
     used = [run for t in tasks for a in agents for run in groups[t, a][:seeds]]
-    budget = min(max((r["env_steps"] for r in run["rows"]), default=0) for run in used)
+    budget = min(_reached(run) for run in used)
     scores = {a: np.array([[_score(groups[t, a][i], budget) for t in tasks] for i in range(seeds)])
               for a in agents}
     functions = {"IQM": metrics.aggregate_iqm, "mean": metrics.aggregate_mean,
@@ -255,7 +272,7 @@ def provenance(run: dict) -> dict:
             "machines": sorted({s["machine"] for s in sittings}),
             "precision": sorted({s.get("precision", config["precision"]) for s in sittings}),
             "train_ratio": config["train_ratio"], "wall_clock_s": round(max(wall), 1) if wall else None,
-            "env_steps_reached": max((r["env_steps"] for r in run["rows"]), default=0),
+            "env_steps_reached": _reached(run),
             "encoder_source": config.get("encoder_source", "trained end to end"),
             "changed_settings": run["changed"]}
 

@@ -129,3 +129,20 @@ def test_folders_pool_their_runs_and_settings_that_differ_name_the_arms(tmp_path
         assert {r["agent"] for r in csv.DictReader(f) if "reference" not in r["agent"]} == {
             "equidreamer", "equidreamer exact_symmetry=true"}
     assert "Left out" not in (chosen / "aggregates.md").read_text()
+
+
+def test_the_runs_reports_pool_as_their_runs_do_and_a_run_named_twice_counts_once(sweep, tmp_path, capsys):
+    """Where the runs are gone and only their reports were committed (``results/``), a folder of
+    reports gives the sweep's own curves and table; named beside the runs, each run counts once."""
+    reports = tmp_path / "reports"
+    for logdir in sorted((sweep / "runs").iterdir()):
+        assert report.main([f"logdir={logdir}", f"out={reports / logdir.name}"]) == 0
+    outputs = {}
+    for name, folders in [("runs", f"{sweep}"), ("reports", f"{reports}"), ("both", f"{sweep},{reports}")]:
+        out = tmp_path / name
+        assert report.main([f"sweep={folders}", f"out={out}"]) == 0
+        outputs[name] = {f: (out / f).read_text() for f in ("curves.csv", "table.md", "aggregates.md")}
+        assert len(json.loads((out / "summary.json").read_text())["runs"]) == 4
+    assert outputs["reports"] == outputs["runs"] == outputs["both"]
+    table = outputs["reports"]["table.md"]
+    assert "| cartpole_swingup | 100k | **equidreamer** | 2 | 1050 ± 71 | 550 ± 71 |" in table
