@@ -37,7 +37,7 @@ import numpy as np
 import envs
 from cli import UserError
 
-from .config import AGENTS, TrainConfig
+from .config import AGENTS
 from .launch import listed
 from .runs import column, read_run
 
@@ -278,9 +278,13 @@ def provenance(run: dict) -> dict:
 
 
 def changed_settings(run: dict) -> dict:
-    """The run's settings that differ from the defaults of its task and agent (flat dotted keys)."""
+    """The run's settings that differ from ``dreamer.train``'s defaults for its task and agent (its
+    default recipe's model settings included; flat dotted keys)."""
+    from .train import parse  # the defaults the training command gives, recipe and all
+
     config = run["config"]
-    defaults = _flat(dataclasses.asdict(TrainConfig(task=config["task"], agent=config["agent"]).resolved()))
+    defaults = parse([f"task={config['task']}", f"agent={config['agent']}"]).resolved()
+    defaults = _flat(dataclasses.asdict(defaults))
     settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
     return {k: v for k, v in settings.items()
             if k not in ("seed", "logdir", "progress", "threads") and defaults.get(k) != v}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dreamer import report, sweep_report
-from dreamer.config import TrainConfig
+from dreamer.train import parse
 
 
 def _run(root, task, agent, seed, evals, train, reached, **settings):
@@ -15,7 +15,7 @@ def _run(root, task, agent, seed, evals, train, reached, **settings):
     name = f"{task}-{agent}-s{seed}"
     logdir = root / "runs" / name
     logdir.mkdir(parents=True)
-    config = {**dataclasses.asdict(TrainConfig(task=task, agent=agent, seed=seed).resolved()),
+    config = {**dataclasses.asdict(parse([f"task={task}", f"agent={agent}", f"seed={seed}"]).resolved()),
               "train_ratio": 64.0, "encoder_source": "random (seed 0)", **settings}
     (logdir / "config.json").write_text(json.dumps(config))
     sitting = {"started": "2026-12-16T10:00:00+00:00", "env_steps": 0, "code": "abc",
