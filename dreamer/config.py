@@ -70,10 +70,11 @@ class ModelConfig:
     free_nats: float = 1.0
     # behaviour (§4.2)
     horizon: int = 15         # imagination horizon
-    # imagination starts from the last K steps of each replayed window (the 2024 DreamerV3's
-    # imag_last), 0: from every step (table 2 and both releases' defaults). The actor-critic update,
-    # most of an update's cost, shrinks by length/K, and its starts are the posteriors furthest from
-    # each window's zero initial state; repval reads the same K steps
+    # imagination starts from the last K steps of each replayed window (all of them where it is
+    # shorter; the 2024 DreamerV3's imag_last), 0: from every step (table 2 and both releases'
+    # defaults). The actor-critic update, most of an update's cost, shrinks by length/K, and its
+    # starts are the posteriors furthest from each window's zero initial state; repval reads the
+    # same K steps
     imag_last: int = 0
     gamma: float = 0.99       # table 2
     lam: float = 0.9          # TD(λ), table 2
@@ -153,7 +154,9 @@ def regular_fields(size: int, group: Group, multiple: int = 1) -> int:
 
 # The recipes, as changes to the ModelConfig defaults (= the paper's table 2).
 # table2_backprop: table 2 with the backprop actor gradient (the 2023 DreamerV3's and the paper code's),
-#   the learning A/B's choice (results/ablation-cartpole_swingup) and dreamer.train's default.
+#   the learning A/B's choice (results/ablation-cartpole_swingup), and imagination from the last 16
+#   steps of each window, which learned as well at 0.4x the wall clock (results/imag_last-cartpole_swingup);
+#   dreamer.train's default.
 # paper_code: aagha6/EquiDreamer's dmc_vision_equidreamer preset (2023 DreamerV3 settings, 2-layer
 #   MLPs everywhere, horizon 333 → γ = 1 − 1/333).
 # dreamerv3_2024: the 2024 release's critic (online targets, slowreg, repval) and REINFORCE actor;
@@ -162,7 +165,7 @@ _DREAMERV3 = dict(gru_norm=True, gru_update_bias=-1.0, lam=0.95, gamma=0.997, sl
                   critic_target="online", slowreg=1.0, ac_eps=1e-5)
 RECIPES: dict[str, dict] = {
     "paper_table2": {},
-    "table2_backprop": dict(actor_grad="backprop"),
+    "table2_backprop": dict(actor_grad="backprop", imag_last=16),
     "paper_code": dict(_DREAMERV3, head_layers=2, model_lr=1e-4, actor_grad="backprop"),
     "dreamerv3_2024": dict(_DREAMERV3, repval=0.3, model_lr=4e-5, actor_lr=4e-5, critic_lr=4e-5),
 }
@@ -272,9 +275,6 @@ class TrainConfig:
             raise cli.UserError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         cli.at_least(self, 1, ("steps", "batch", "length", "capacity", "eval_every", "checkpoint_every",
                                "log_every", "action_repeat", "max_nonfinite"))
-        if self.model.imag_last > self.length:
-            raise cli.UserError(f"model.imag_last must be at most length ({self.length}) steps "
-                                f"(0: every step), got {self.model.imag_last}")
         if not 0.0 <= self.prefill_expert <= 1.0:
             raise cli.UserError(f"prefill_expert is a share of episodes in [0, 1], got {self.prefill_expert}")
         if self.exact_symmetry and "exact_symmetry" not in envs.family(self.task).OPTIONS:

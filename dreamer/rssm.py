@@ -43,7 +43,7 @@ class State:
         return State(*(t.detach() for t in (self.h, self.z, self.mean, self.std)))
 
     def last(self, steps: int) -> "State":
-        """The last ``steps`` of time-major states (T, B, …); all of them for 0."""
+        """The last ``steps`` of time-major states (T, B, …); all of them for 0 or more than T."""
         return State(*(t[-steps:] for t in (self.h, self.z, self.mean, self.std))) if steps else self
 
     def flatten(self) -> "State":

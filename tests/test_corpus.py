@@ -65,8 +65,6 @@ CASES = [
      "burn_in must be a count of steps >= 0, got -2", None),
     ("train negative imag_last", train, ["model.imag_last=-1"],
      "imag_last must be a count of steps >= 0 (0: every step), got -1", None),
-    ("train imag_last beyond the window", train, ["model.imag_last=65"],
-     "model.imag_last must be at most length (8) steps (0: every step), got 65", None),
     ("train bad precision", train, ["precision=fp8"],
      "precision must be one of auto, float32, bfloat16", None),
     ("train bad device", train, ["device=tpu"], "device must be auto, cpu or cuda[:N]", None),

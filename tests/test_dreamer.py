@@ -199,7 +199,8 @@ def _assert_losses_invariant(agent, batch, rtol, what="", vector=False):
     rssm = agent.world_model.rssm
     B, T = batch["reward"].shape
     # imagination starts from the trained steps, or their last imag_last
-    H, N = agent.cfg.horizon, B * (agent.cfg.imag_last or T - agent.cfg.burn_in)
+    trained = T - agent.cfg.burn_in
+    H, N = agent.cfg.horizon, B * min(agent.cfg.imag_last or trained, trained)
     noise = torch.randn(T, B, rssm.rho_stoch.dim)
     ac_noise = {"latent": torch.randn(H, N, rssm.rho_stoch.dim),
                 "action": torch.randn(H, N, rssm.rho_action.dim)}

@@ -289,7 +289,7 @@ def test_gru_update_bias_by_hand():
 def test_recipes_are_valid_settings():
     assert RECIPES["paper_table2"] == {}
     assert recipe("paper_table2") == ModelConfig()
-    assert recipe("table2_backprop") == ModelConfig(actor_grad="backprop")
+    assert recipe("table2_backprop") == ModelConfig(actor_grad="backprop", imag_last=16)
     code = recipe("paper_code")
     assert ((code.model_lr, code.lam, code.actor_grad, code.critic_target)
             == (1e-4, 0.95, "backprop", "online"))
