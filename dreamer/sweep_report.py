@@ -51,6 +51,9 @@ BOOKKEEPING = {"steps", "eval_every", "eval_episodes", "eval_video", "checkpoint
                "device", "diagnose", "max_nonfinite"}
 
 
+RUN_PLACE = {"logdir", "progress", "threads"}  # where and how a run printed, never what it is
+
+
 def run_folders(folder: Path) -> list[Path]:
     """The runs a folder holds: a sweep folder's runs that have metrics, or — where the runs are gone
     and their reports were kept, as in ``results/`` — the run reports in its subfolders
@@ -79,7 +82,8 @@ def load(sweeps: list[Path], tasks: list[str] | None = None, agents: list[str] |
             run = {"name": folder.name, "logdir": str(folder), "task": config["task"],
                    "agent": config["agent"], "seed": config["seed"], "config": config, "rows": rows,
                    "sittings": sittings}
-            key = json.dumps({k: v for k, v in config.items() if k not in ("logdir", "progress", "threads")},
+            # a run extended after its report (steps raised, say) is still the same run
+            key = json.dumps({k: v for k, v in config.items() if k not in RUN_PLACE | BOOKKEEPING},
                              sort_keys=True)
             if key not in found or _reached(run) > _reached(found[key]):
                 found[key] = run
@@ -287,7 +291,7 @@ def changed_settings(run: dict) -> dict:
     defaults = _flat(dataclasses.asdict(defaults))
     settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
     return {k: v for k, v in settings.items()
-            if k not in ("seed", "logdir", "progress", "threads") and defaults.get(k) != v}
+            if k not in RUN_PLACE | {"seed"} and defaults.get(k) != v}
 
 
 def _flat(d: dict, prefix: str = "") -> dict:

@@ -146,3 +146,21 @@ def test_the_runs_reports_pool_as_their_runs_do_and_a_run_named_twice_counts_onc
     assert outputs["reports"] == outputs["runs"] == outputs["both"]
     table = outputs["reports"]["table.md"]
     assert "| cartpole_swingup | 100k | **equidreamer** | 2 | 1050 ± 71 | 550 ± 71 |" in table
+
+
+def test_a_run_extended_after_its_report_counts_once_as_far_as_it_got(tmp_path, capsys):
+    """A run whose budget was raised and that trained on after its report was committed is the same
+    run: named beside its report, it counts once, with its new steps."""
+    root = tmp_path / "sweep"
+    name = _run(root, "cartpole_swingup", "equidreamer", 0, [(10_000, 5.0)], [], 10_000, steps=10_000)
+    (root / "sweep.json").write_text(json.dumps({"settings": {}, "runs": {name: []}}))
+    logdir = root / "runs" / name
+    assert report.main([f"logdir={logdir}", f"out={tmp_path / 'reports' / name}"]) == 0
+    config = json.loads((logdir / "config.json").read_text())
+    (logdir / "config.json").write_text(json.dumps({**config, "steps": 20_000}))
+    with (logdir / "metrics.jsonl").open("a") as f:
+        f.write(json.dumps({"env_steps": 20_000, "wall_s": 200.0, "eval/return": 9.0}) + "\n")
+    out = tmp_path / "pooled"
+    assert report.main([f"sweep={root},{tmp_path / 'reports'}", f"out={out}"]) == 0
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    assert [r["env_steps_reached"] for r in runs] == [20_000]
