@@ -32,6 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
+from dreamer.config import TrainConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS, INTERVAL, CAPACITY = 16000, 160, 300
@@ -168,7 +169,7 @@ def main() -> int:
         results = run(Path(tmp), args.kills, args.seed)
     ok = sum(r["ok"] for r in results)
     lines = [f"# Kill test — {datetime.date.today().isoformat()}", "",
-             f"{provenance()}.",
+             f"{provenance(precision=TrainConfig().precision)}.",
              f"Run: `python -m dreamer.train {' '.join(SETTINGS)} steps={STEPS}` "
              f"(checkpoint every {INTERVAL} env steps, replay "
              f"capacity {CAPACITY} agent steps), SIGKILLed {args.kills} times "

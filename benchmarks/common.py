@@ -8,12 +8,17 @@ from pathlib import Path
 
 from dreamer.provenance import code_version, machine
 
+ENVS_ONLY = "none (environments only: no model computes here)"
+TESTS_ONLY = "none (tests' verdicts, no timing)"
 
-def provenance(*details: str) -> str:
+
+def provenance(*details: str, precision: str) -> str:
     """The line every report opens with: the machine (with ``details``: threads, torch, …), the
-    commit and the command that wrote it, as this process was started."""
+    precision its numbers were computed in, the commit and the command that wrote it, as this
+    process was started."""
     command = " ".join([f"python benchmarks/{Path(sys.argv[0]).name}", *sys.argv[1:]])
-    return f"Machine: {machine(*details)}. Code: {code_version()}. Command: `{command}`"
+    return (f"Machine: {machine(*details)}; precision {precision}. Code: {code_version()}. "
+            f"Command: `{command}`")
 
 
 def torch_details() -> tuple[str, str]:

@@ -110,7 +110,7 @@ def main() -> int:
     lines = [
         f"# torch.compile on the update's loops (exported layers) — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())} "
+        f"{provenance(*torch_details(), precision='per row')} "
         "(medians; D_1 cartpole sizes, recipe paper_table2).",
         "",
         *precision_lines(args),

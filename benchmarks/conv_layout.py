@@ -51,8 +51,8 @@ def main() -> int:
     lines = [
         f"# Convolutions channels-last — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())} "
-        f"(medians of {args.rounds} rounds after one warm-up; float32; recipe {TrainConfig.recipe}; "
+        f"{provenance(*torch_details(), precision='float32')} "
+        f"(medians of {args.rounds} rounds after one warm-up; recipe {TrainConfig.recipe}; "
         "batch 16 × 64 frames of 64 × 64).",
         "",
         "| agent | world-model update, channels-last | contiguous (NCHW) | channels-last / contiguous |",

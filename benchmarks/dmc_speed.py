@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from dm_control import suite  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import provenance, write_report  # noqa: E402
+from common import ENVS_ONLY, provenance, write_report  # noqa: E402
 
 import envs.dmc as dmc  # noqa: E402
 import envs.dmc.render  # noqa: E402
@@ -188,7 +188,8 @@ def main() -> int:
     lines = [
         f"# DMC environments: speed and pixel fidelity — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(f'{os.cpu_count()} cores', 'MUJOCO_GL=' + os.environ['MUJOCO_GL'])}.",
+        provenance(f"{os.cpu_count()} cores", "MUJOCO_GL=" + os.environ["MUJOCO_GL"], precision=ENVS_ONLY)
+        + ".",
         "",
         f"Env steps/s with action repeat {REPEAT} and one 64×64 frame per agent step "
         f"(median of {args.rounds} rounds "

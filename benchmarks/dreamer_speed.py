@@ -196,7 +196,7 @@ def main() -> int:
     lines = [
         f"# EquiDreamer update cost — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())} "
+        f"{provenance(*torch_details(), precision='per row')} "
         f"(medians of rounds that take every model in turn; recipe {args.recipe}; batch 16 × 64, "
         "imagination 15 steps from 1024 states"
         + (" (from 16·K where a row says imag_last=K)" if args.imag_last else "") + "; "

@@ -113,7 +113,7 @@ def main() -> int:
                "in_domain (drawn states)": EncoderConfig(weights="in_domain", pretrain_source="states"),
                "random": EncoderConfig(weights="random")}
     lines = [f"# Encoder probe — {datetime.date.today().isoformat()}", "",
-             f"{provenance(*torch_details())}.",
+             f"{provenance(*torch_details(), precision='float32')}.",
              f"Fit on {40 * args.frames} frames (episodes of seeds 0–39), "
              f"R² on {20 * args.frames} held-out frames "
              "(seeds 1000–1019).",

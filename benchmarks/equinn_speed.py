@@ -152,7 +152,7 @@ def main():
     lines = [
         f"# equinn speed — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())}.",
+        f"{provenance(*torch_details(), precision='float32, the Fourier-basis table per row')}.",
         "",
         "| layer | equivariant | plain torch | ratio | target |",
         "|---|---|---|---|---|",

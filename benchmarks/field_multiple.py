@@ -54,8 +54,8 @@ def main() -> int:
     lines = [
         f"# Field counts at a multiple of {base.field_multiple} — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())} "
-        f"(medians; float32; recipe {TrainConfig.recipe}; batch 16 × 64, imagination 15 steps from 1024 "
+        f"{provenance(*torch_details(), precision='float32')} "
+        f"(medians; recipe {TrainConfig.recipe}; batch 16 × 64, imagination 15 steps from 1024 "
         "states).",
         "",
         "Dense product (16384 × k) @ (k × k), float32:",

@@ -55,8 +55,8 @@ def main() -> int:
     lines = [
         f"# The Fourier-basis product in one update — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())} "
-        f"(medians of {args.rounds} rounds; float32; recipe {TrainConfig.recipe}; batch 16 × 64).",
+        f"{provenance(*torch_details(), precision='float32')} "
+        f"(medians of {args.rounds} rounds; recipe {TrainConfig.recipe}; batch 16 × 64).",
         "",
         "| model | auto (Fourier where measured faster) | all dense | auto / dense | auto / Dreamer+ |",
         "|---|---|---|---|---|",

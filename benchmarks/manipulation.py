@@ -22,7 +22,7 @@ import envs.manipulation as manipulation
 from envs.manipulation import experts
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import provenance, write_report  # noqa: E402
+from common import ENVS_ONLY, provenance, write_report  # noqa: E402
 
 
 def speed(task: str, steps: int) -> tuple[float, float, float]:
@@ -102,7 +102,7 @@ def main():
     lines = [
         f"# Manipulation tasks — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(pybullet_version())}. "
+        f"{provenance(pybullet_version(), precision=ENVS_ONLY)}. "
         "64×64 depth images, action repeat 1, ≤ 100 steps an episode.",
         "",
         "| task | env steps/s (random actions, resets included) | physics ms/step | render ms/frame | "

@@ -120,7 +120,7 @@ def report(args, arms: dict, table: list[dict], window: int) -> str:
     names = sorted(table[0]["last"]) if table else []
     lines = [
         f"# bfloat16 against float32 on the same replayed batches — {datetime.date.today()}", "",
-        f"{provenance(f'{args.threads} threads', f'torch {torch.__version__}')}.", "",
+        f"{provenance(f'{args.threads} threads', f'torch {torch.__version__}', precision='per arm')}.", "",
         f"From the checkpoint of `{args.run}` and its replay, {args.updates} updates per arm on the same "
         f"batches; window means over {window} updates. Median update: float32 {f32:.2f} s, bfloat16 "
         f"{b16:.2f} s ({f32 / b16:.2f}×).", "",

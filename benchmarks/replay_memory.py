@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
+from dreamer.config import TrainConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,7 +74,7 @@ def main() -> int:
     at_full = [rss for t, step, rss in samples if full_at <= step < full_at + 400]
     growth = (max(after) - min(at_full)) if after and at_full else None
     lines = [f"# Replay memory — {datetime.date.today().isoformat()}", "",
-             f"{provenance()}.",
+             f"{provenance(precision=TrainConfig().precision)}.",
              f"Run: `python -m dreamer.train {' '.join(settings)}`; "
              f"the replay is full at {full_at} env steps.", "",
              "| env steps logged | replay steps | RSS (MiB, max while at that step) |", "|---|---|---|"]

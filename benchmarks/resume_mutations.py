@@ -14,7 +14,7 @@ from pathlib import Path
 
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
+from common import TESTS_ONLY, provenance, write_report  # noqa: E402 - needs the sys.path entry above
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST = "tests/test_reliability.py::test_resume_at_an_episode_boundary_equals_the_uninterrupted_run"
@@ -31,7 +31,7 @@ def main() -> int:
     path = ROOT / "dreamer" / "checkpoint.py"
     original = path.read_text()
     lines = [f"# Resume mutations — {datetime.date.today().isoformat()}", "",
-             f"{provenance()}.",
+             f"{provenance(precision=TESTS_ONLY)}.",
              f"Each row deletes one restore line from `dreamer/checkpoint.py` and runs `{TEST}`.", "",
              "| restore line deleted | test | pytest says |", "|---|---|---|"]
     caught = 0

@@ -39,7 +39,8 @@ def main() -> int:
     lines = [
         f"# Fourier transforms: shared pair sums against direct sums — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())} (float32; {FIELDS} regular fields in and out, {ROWS} rows, "
+        f"{provenance(*torch_details(), precision='float32')} "
+        f"({FIELDS} regular fields in and out, {ROWS} rows, "
         f"forward and backward, the Fourier-basis product forced; medians of {args.rounds} rounds in "
         "alternating order).",
         "",

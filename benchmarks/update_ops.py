@@ -84,7 +84,8 @@ def main() -> int:
     lines = [
         f"# Where an update's time goes — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details())} (torch.profiler, self CPU time summed per kind, mean of "
+        f"{provenance(*torch_details(), precision='per row')} "
+        "(torch.profiler, self CPU time summed per kind, mean of "
         f"{args.rounds} updates after two warm-up ones; recipe {args.recipe}; batch 16 × 64, imagination "
         "15 steps from 1024 states; glibc keeps freed memory, as in training).",
         "",

@@ -100,7 +100,8 @@ def main() -> int:
     lines = [
         "# Replayed windows from the zero state against the state carried from the episode start",
         "",
-        f"{provenance(*torch_details())} (float32; latent means, no sampling noise; episodes drawn "
+        f"{provenance(*torch_details(), precision='float32')} "
+        "(latent means, no sampling noise; episodes drawn "
         "with seed 0).",
         "",
         "Per window step k: ‖h⁰_k − h_k‖ / ‖h_k‖ (the zero-started window's deterministic state against the "
