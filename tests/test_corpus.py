@@ -54,7 +54,7 @@ CASES = [
     ("train unknown agent", train, ["agent=dreamer"], "valid: equidreamer, dreamer_plus, dreamerv3", None),
     ("train unknown task", train, ["task=cartpole"], "valid tasks:", None),
     ("train unknown recipe", train, ["recipe=best"],
-     "valid: paper_table2, table2_backprop, paper_code, dreamerv3_2024", None),
+     "valid: paper_table2, table2_backprop, critic_fast_entropy, paper_code, dreamerv3_2024", None),
     ("train bad actor_grad", train, ["model.actor_grad=pathwise"],
      "actor_grad must be one of reinforce, backprop", None),
     ("train bad critic_target", train, ["model.critic_target=fast"],
