@@ -165,11 +165,12 @@ def regular_fields(size: int, group: Group, multiple: int = 1) -> int:
 #   its learning rate 4e-5 for all three optimisers, with Adam standing in for LaProp.
 _DREAMERV3 = dict(gru_norm=True, gru_update_bias=-1.0, lam=0.95, gamma=0.997, slow_critic=0.98,
                   critic_target="online", slowreg=1.0, ac_eps=1e-5)
+_TABLE2_BACKPROP = dict(actor_grad="backprop", imag_last=16)
 RECIPES: dict[str, dict] = {
     "paper_table2": {},
-    "table2_backprop": dict(actor_grad="backprop", imag_last=16),
-    "critic_fast_entropy": dict(actor_grad="backprop", imag_last=16, critic_target="online", slowreg=1.0,
-                                repval=0.3, slow_critic=0.98, critic_lr=2.4e-4, entropy=3e-3),
+    "table2_backprop": _TABLE2_BACKPROP,
+    "critic_fast_entropy": dict(_TABLE2_BACKPROP, critic_target="online", slowreg=1.0, repval=0.3,
+                                slow_critic=0.98, critic_lr=2.4e-4, entropy=3e-3),
     "paper_code": dict(_DREAMERV3, head_layers=2, model_lr=1e-4, actor_grad="backprop"),
     "dreamerv3_2024": dict(_DREAMERV3, repval=0.3, model_lr=4e-5, actor_lr=4e-5, critic_lr=4e-5),
 }
