@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import os
 import socket
 import sys
@@ -106,14 +107,17 @@ def imagenet_weights(cfg: EncoderConfig) -> tuple[dict | None, str]:
         return load_resnet_weights(cached), str(cached)
     previous = socket.getdefaulttimeout()
     socket.setdefaulttimeout(DOWNLOAD_TIMEOUT_S)  # a blocked network must not stall training
+    # torch.hub announces the download on stdout, where the CLIs print their JSON result: held back,
+    # and passed to stderr only for a download that happened (a failed one is the caller's one line)
+    announced = io.StringIO()
     try:
-        # torch.hub announces the download on stdout, where the CLIs print their JSON result
-        with contextlib.redirect_stdout(sys.stderr):
+        with contextlib.redirect_stdout(announced):
             state = torch.hub.load_state_dict_from_url(IMAGENET_URL, map_location="cpu", progress=False)
     except Exception as e:  # noqa: BLE001 - offline: URLError at once, or a timeout
         return None, f"no file in {cached.parent} and no download ({type(e).__name__})"
     finally:
         socket.setdefaulttimeout(previous)
+    sys.stderr.write(announced.getvalue())
     return state, IMAGENET_URL
 
 

@@ -46,17 +46,25 @@ def test_imagenet_state_dict_loads_as_is(offline):
     torch.testing.assert_close(enc(frames), reference(frames.float() / 255), rtol=0, atol=0)
 
 
-def test_download_attempt_keeps_stdout_for_results(offline, monkeypatch, capsys):
-    """torch.hub announces a download on stdout; the CLIs print their JSON there, so it goes to stderr."""
-    def announce_then_fail(url, **kwargs):
+def test_download_announcement_leaves_stdout_to_results(offline, monkeypatch, capsys):
+    """torch.hub announces a download on stdout, where the CLIs print their JSON: a download that
+    happened is announced on stderr, a failed attempt not at all (the caller says it in one line)."""
+    def announce(url, **kwargs):
         sys.stdout.write(f'Downloading: "{url}"\n')
-        raise urllib.error.URLError("offline")
+        if fail:
+            raise urllib.error.URLError("offline")
+        return {"w": torch.zeros(1)}
 
-    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", announce_then_fail)
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", announce)
+    fail = True
     state, why = imagenet_weights(EncoderConfig(weights="auto"))
     assert state is None and "no download (URLError)" in why
+    assert capsys.readouterr() == ("", "")
+    fail = False
+    state, where = imagenet_weights(EncoderConfig(weights="auto"))
+    assert set(state) == {"w"} and where.startswith("https://")
     out, err = capsys.readouterr()
-    assert out == "" and "Downloading" in err
+    assert out == "" and err.startswith("Downloading")
 
 
 def test_hub_cache_is_found(offline):
