@@ -81,6 +81,12 @@ def counts(text: str) -> tuple[int, ...]:
     return values
 
 
+def imagination(cfg, B: int = 16, T: int = 64) -> str:
+    """What the update's imagination is at ``cfg`` (batch B × T), for the reports' headers."""
+    starts = B * (min(cfg.imag_last, T) if cfg.imag_last else T)
+    return f"imagination {cfg.horizon} steps from {starts} states"
+
+
 def batch_for(agent: Agent, B: int = 16, T: int = 64) -> dict:
     wm, layout = agent.world_model, agent.layout
     observation = {"embed": torch.randn(B, T, wm.obs_model.rho_embed.dim).half()}  # replay stores float16
@@ -198,7 +204,7 @@ def main() -> int:
         "",
         f"{provenance(*torch_details(), precision='per row')} "
         f"(medians of rounds that take every model in turn; recipe {args.recipe}; batch 16 × 64, "
-        "imagination 15 steps from 1024 states"
+        f"{imagination(cfg)}"
         + (" (from 16·K where a row says imag_last=K)" if args.imag_last else "") + "; "
         "glibc keeps freed memory, as in training).",
         "",

@@ -28,7 +28,7 @@ from dreamer.config import RECIPES, TrainConfig, recipe
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import arguments, precision_lines, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
-from dreamer_speed import CONTENDERS, batch_for, label, one_update, resnet_embedding  # noqa: E402
+from dreamer_speed import CONTENDERS, batch_for, imagination, label, one_update, resnet_embedding  # noqa: E402
 
 PRODUCTS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::linear", "aten::matmul"}
 TRANSFORMS = ("_Analysis", "_Synthesis", "_AnalysisBackward", "_SynthesisBackward")
@@ -86,8 +86,8 @@ def main() -> int:
         "",
         f"{provenance(*torch_details(), precision='per row')} "
         "(torch.profiler, self CPU time summed per kind, mean of "
-        f"{args.rounds} updates after two warm-up ones; recipe {args.recipe}; batch 16 × 64, imagination "
-        "15 steps from 1024 states; glibc keeps freed memory, as in training).",
+        f"{args.rounds} updates after two warm-up ones; recipe {args.recipe}; batch 16 × 64, "
+        f"{imagination(cfg)}; glibc keeps freed memory, as in training).",
         "",
         *precision_lines(args),
         "| model | precision | update (profiled) | products | Fourier transforms | the rest | "
