@@ -87,6 +87,9 @@ def lambda_returns(reward, cont, value, gamma: float, lam: float, restart=None) 
     R_t = r_{t+1} + γ c_{t+1} ((1 − λ) v_{t+1} + λ R_{t+1}), bootstrapped with R_{T-1} = v_{T-1}.
     Where ``restart[t+1]`` is set, s_{t+1} begins a new episode (a replayed sequence), no step
     leads there from s_t, and R_t = v_t."""
+    # steps by one unbind each, whose backward stacks their gradients once (indexing step t would
+    # zero-fill and add a whole rollout's gradient for each t)
+    reward, cont, value = reward.unbind(0), cont.unbind(0), value.unbind(0)
     returns = [value[-1]]
     for t in reversed(range(len(value) - 1)):
         step = reward[t + 1] + gamma * cont[t + 1] * ((1 - lam) * value[t + 1] + lam * returns[-1])  # eq. (1)

@@ -144,8 +144,11 @@ class RSSM(nn.Module):
         keep = (1.0 - is_first.to(embed.dtype))[..., None]  # (T, B, 1)
         posts = []
         with expand_once(self):
-            embed_part = self.posterior_e(embed)  # (T, B, hidden), for the whole sequence at once
-            action_part = self.gru_in_a(action * keep)
+            # for the whole sequence at once, (T, B, hidden), then split into steps by one unbind,
+            # whose backward stacks the steps' gradients once (indexing step t would zero-fill and
+            # add a whole sequence's gradient for each t)
+            embed_part = self.posterior_e(embed).unbind(0)
+            action_part = self.gru_in_a(action * keep).unbind(0)
             for t in range(T):
                 h, z = state.h * keep[t].to(state.h.dtype), state.z * keep[t].to(state.z.dtype)
                 h = self.gru(self._gru_input(z, action_part[t]), h)
