@@ -1,20 +1,23 @@
-"""One update's parts timed at two versions of the code on this machine, in alternation.
+"""One update's parts timed at two versions of the code on this machine, repetition by repetition.
 
     python benchmarks/ab_commits.py --base REV [--head REV] [--models dreamer_plus:C_1,equidreamer:D_1]
-        [--rounds 4] [--reps 5] [--threads 2]
+        [--rounds 20] [--threads 2]
         # writes benchmarks/results/ab_commits.md
 
-The VM's speed drifts by tens of percent within an hour, so two versions timed one after the other
-compare the VM's phases as much as the code. This script checks ``--base`` (and ``--head``; default:
-this working tree, uncommitted changes included) out into temporary worktrees and, for each of
-``--rounds`` rounds, runs one process per version — base first in odd rounds, head first in even
-ones — each timing ``--reps`` repetitions, after two warm-up ones, of each model's posterior scan
-(``RSSM.posterior`` over the batch's 64 steps, forward and backward), world-model update and
-actor-critic update at the recipe of ``dreamer.train`` (``dreamer_speed.py``'s batch and models).
-A process imports the library of its version and this version's benchmark helpers, so the two
-versions must share the API the helpers use (``Agent``, ``recipe``, the train steps). The report
-gives per model and part each version's median over rounds (of its processes' medians), head / base,
-and the ratio of each round, whose spread is the resolution of the comparison.
+The VM's speed drifts by tens of percent within minutes, so two versions timed one after the other
+— or in processes that take turns round by round — compare the VM's phases as much as the code.
+This script checks ``--base`` (and ``--head``; default: this working tree, uncommitted changes
+included) out into temporary worktrees and starts one worker process per version, each importing
+its own version of the library and building every model once (``dreamer_speed.py``'s batch and
+models, the recipe of ``dreamer.train``, two warm-up repetitions). The workers then take turns, one
+repetition at a time while the other waits: in each of ``--rounds`` rounds every model runs once in
+each version, the version that goes first alternating. A repetition times the posterior scan
+(``RSSM.posterior`` over the batch's 64 steps, forward and backward), the world-model update and
+the actor-critic update. Both versions must share the API that this version's helpers use
+(``Agent``, ``recipe``, the train steps).
+
+The report gives per model and part each version's median, and the median and quartiles of the
+pairs' ratios head / base (a pair: one repetition of each, back to back).
 """
 from __future__ import annotations
 
@@ -70,9 +73,9 @@ def posterior_scan(agent, batch: dict) -> float:
     return seconds
 
 
-def worker(keys: tuple[str, ...], reps: int) -> dict:
-    """Median seconds per model and part in this process, and the commit of the library it imported
-    (the one on ``PYTHONPATH``)."""
+def worker(keys: tuple[str, ...]) -> None:
+    """Build the models, say which commit the library on ``PYTHONPATH`` is, then time one repetition
+    of the model each stdin line names, answering each with a JSON line of seconds per part."""
     import torch
 
     from dreamer import Agent
@@ -80,21 +83,24 @@ def worker(keys: tuple[str, ...], reps: int) -> dict:
     from dreamer.provenance import code_version
     from dreamer_speed import CONTENDERS, batch_for, one_update, resnet_embedding
 
-    out = {}
+    def repetition(agent, batch) -> list[float]:
+        return [posterior_scan(agent, batch), *one_update(agent, batch)]
+
+    built = {}
     for _, kind, symmetry in CONTENDERS:
         key = model_key(kind, symmetry)
-        if key not in keys:
-            continue
-        torch.manual_seed(0)
-        agent = Agent(kind, symmetry, recipe(TrainConfig.recipe), rho_embed=resnet_embedding(kind, symmetry))
-        batch = batch_for(agent)
-        times = []
-        for _ in range(2 + reps):  # two warm-up repetitions: the Fourier-vs-dense measurements
-            scan = posterior_scan(agent, batch)
-            times.append((scan, *one_update(agent, batch)))
-        out[key] = [statistics.median(t[i] for t in times[2:]) for i in range(len(PARTS))]
-        del agent
-    return {"code": code_version(), "times": out}
+        if key in keys:
+            torch.manual_seed(0)
+            agent = Agent(kind, symmetry, recipe(TrainConfig.recipe),
+                          rho_embed=resnet_embedding(kind, symmetry))
+            built[key] = agent, batch_for(agent)
+            for _ in range(2):  # warm-up, and the Fourier-vs-dense measurements of every layer shape
+                repetition(*built[key])
+    answers = sys.stdout
+    sys.stdout = sys.stderr  # the library's prints must not mix with the answers
+    print(json.dumps({"code": code_version()}), file=answers, flush=True)
+    for line in sys.stdin:
+        print(json.dumps(repetition(*built[line.strip()])), file=answers, flush=True)
 
 
 def checkout(rev: str, where: Path) -> Path:
@@ -102,40 +108,65 @@ def checkout(rev: str, where: Path) -> Path:
     return where
 
 
-def run_side(tree: Path, keys, reps: int, threads: int) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree), "MALLOC_MMAP_MAX_": "0",
-           "MALLOC_TRIM_THRESHOLD_": str(2**31 - 1)}
-    command = [sys.executable, str(Path(__file__).resolve()), "--worker", "--models", ",".join(keys),
-               "--reps", str(reps), "--threads", str(threads)]
-    done = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True)
-    if done.returncode:
-        raise SystemExit(f"the worker at {tree} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+class Worker:
+    """A worker process of one version (its checkout first on ``PYTHONPATH``)."""
+
+    def __init__(self, tree: Path, keys, threads: int):
+        env = {**os.environ, "PYTHONPATH": str(tree), "MALLOC_MMAP_MAX_": "0",
+               "MALLOC_TRIM_THRESHOLD_": str(2**31 - 1)}
+        command = [sys.executable, str(Path(__file__).resolve()), "--worker", "--models", ",".join(keys),
+                   "--threads", str(threads)]
+        self.tree = tree
+        self.log = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a full pipe would stall it
+        self.process = subprocess.Popen(command, cwd=tree, env=env, stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, stderr=self.log, text=True)
+        self.code = self._answer()["code"]
+
+    def _answer(self):
+        line = self.process.stdout.readline()
+        if not line:
+            self.log.seek(0)
+            raise SystemExit(f"the worker at {self.tree} failed:\n{self.log.read()[-3000:]}")
+        return json.loads(line)
+
+    def time(self, key: str) -> list[float]:
+        self.process.stdin.write(key + "\n")
+        self.process.stdin.flush()
+        return self._answer()
+
+    def close(self) -> None:
+        self.process.stdin.close()
+        self.process.wait()
+        self.log.close()
 
 
-def report(args, rounds: list[dict]) -> str:
+def quartiles(values: list[float]) -> tuple[float, float, float]:
+    q1, q2, q3 = statistics.quantiles(values, n=4, method="inclusive")
+    return q1, q2, q3
+
+
+def report(args, codes: dict, pairs: dict) -> str:
+    """``pairs[key]``: a list of (base seconds per part, head seconds per part), one per round."""
     from common import provenance, torch_details
 
-    versions = {side: rounds[0][side]["code"] for side in ("base", "head")}
     lines = [
         f"# One update's parts at two versions of the code — {datetime.date.today().isoformat()}",
         "",
-        f"{provenance(*torch_details(), precision='float32')} Versions: base {versions['base']}, "
-        f"head {versions['head']}. {args.rounds} rounds, one process per version a round in alternating "
-        f"order, each the median of {args.reps} repetitions after two warm-up ones; batch 16 × 64, the "
+        f"{provenance(*torch_details(), precision='float32')} Versions: base {codes['base']}, "
+        f"head {codes['head']}. {args.rounds} rounds; in each, every model runs one repetition in each "
+        "version, back to back (a pair), the version that goes first alternating; batch 16 × 64, the "
         "default recipe of each version.",
         "",
-        "| model | part | base | head | head / base | per round |",
+        "| model | part | base | head | head / base (median pair) | quartiles of the pairs |",
         "|---|---|---|---|---|---|",
     ]
     for key in args.models:
         for i, part in enumerate(PARTS):
-            base = [r["base"]["times"][key][i] for r in rounds]
-            head = [r["head"]["times"][key][i] for r in rounds]
-            b, h = statistics.median(base), statistics.median(head)
-            per_round = ", ".join(f"{y / x:.3f}" for x, y in zip(base, head))
-            lines.append(f"| {key} | {part} | {b * 1e3:.1f} ms | {h * 1e3:.1f} ms | **{h / b:.3f}×** | "
-                         f"{per_round} |")
+            base = [b[i] for b, _ in pairs[key]]
+            head = [h[i] for _, h in pairs[key]]
+            q1, q2, q3 = quartiles([h / b for b, h in zip(base, head)])
+            lines.append(f"| {key} | {part} | {statistics.median(base) * 1e3:.1f} ms | "
+                         f"{statistics.median(head) * 1e3:.1f} ms | **{q2:.3f}×** | {q1:.3f}–{q3:.3f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -145,8 +176,7 @@ def main() -> int:
     parser.add_argument("--base", help="the version to compare against (a commit)")
     parser.add_argument("--head", help="the version compared (default: this working tree)")
     parser.add_argument("--models", type=models, default=("dreamer_plus:C_1", "equidreamer:D_1"))
-    parser.add_argument("--rounds", type=int, default=4)
-    parser.add_argument("--reps", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=20)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "ab_commits.md")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -155,27 +185,35 @@ def main() -> int:
 
     configure(args.threads)  # the workers' setting, which the report's machine line names
     if args.worker:
-        print(json.dumps(worker(args.models, args.reps)))
+        worker(args.models)
         return 0
     if not args.base:
         parser.error("--base REV is needed: the commit to compare against")
+    if args.rounds < 2:
+        parser.error(f"--rounds must be at least 2 (quartiles of the pairs), got {args.rounds}")
     from common import write_report
 
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"base": checkout(args.base, Path(tmp) / "base")}
         trees["head"] = checkout(args.head, Path(tmp) / "head") if args.head else ROOT
+        workers = {}
         try:
-            rounds = []
+            for side, tree in trees.items():  # one at a time: building and warming up are timed work too
+                workers[side] = Worker(tree, args.models, args.threads)
+            pairs = {key: [] for key in args.models}
             for r in range(args.rounds):
-                order = ("base", "head") if r % 2 == 0 else ("head", "base")
-                rounds.append({side: run_side(trees[side], args.models, args.reps, args.threads)
-                               for side in order})
+                for m, key in enumerate(args.models):
+                    order = ("base", "head") if (r + m) % 2 == 0 else ("head", "base")
+                    times = {side: workers[side].time(key) for side in order}
+                    pairs[key].append((times["base"], times["head"]))
         finally:
+            for w in workers.values():
+                w.close()
             for tree in trees.values():
                 if tree != ROOT:
                     subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
                                    check=False)
-    write_report(report(args, rounds), args.out)
+    write_report(report(args, {side: w.code for side, w in workers.items()}, pairs), args.out)
     return 0
 
 

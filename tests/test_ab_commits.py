@@ -16,17 +16,18 @@ def test_models_are_the_speed_benchmarks_contenders_by_kind_and_group():
         ab_commits.models("equidreamer:D_9")
 
 
-def test_the_report_gives_each_versions_median_their_ratio_and_each_rounds_ratio():
-    """Three rounds, head 0.8 × base in two and 1.0 × in the slow third: the medians are compared
-    (not the means), and each round's ratio is listed so that the spread shows."""
-    def side(code, scale):
-        return {"code": code, "times": {"equidreamer:D_1": [s * scale for s in (0.2, 0.5, 0.6)]}}
+def test_the_report_gives_each_versions_median_and_the_pairs_ratios():
+    """Four rounds, head 0.8 × base in three pairs and 1.2 × in one, on a VM whose speed halves
+    between rounds: the medians of each version move with the VM, the pairs' ratios do not — their
+    median (0.8) and quartiles are what the report compares the versions by."""
+    def part_times(scale):
+        return [s * scale for s in (0.2, 0.5, 0.6)]
 
-    rounds = [{"base": side("aaa", k), "head": side("bbb+modified", k * r)}
-              for k, r in ((1.0, 0.8), (1.1, 0.8), (2.0, 1.0))]
-    args = argparse.Namespace(models=("equidreamer:D_1",), rounds=3, reps=5)
-    text = ab_commits.report(args, rounds)
+    pairs = {"equidreamer:D_1": [(part_times(k), part_times(k * r))
+                                 for k, r in ((1.0, 0.8), (2.0, 0.8), (1.0, 1.2), (2.0, 0.8))]}
+    args = argparse.Namespace(models=("equidreamer:D_1",), rounds=4)
+    text = ab_commits.report(args, {"base": "aaa", "head": "bbb+modified"}, pairs)
     assert "Versions: base aaa, head bbb+modified." in text
     row = next(line for line in text.splitlines() if line.startswith("| equidreamer:D_1 | world model |"))
-    # base median 0.5 × 1.1 = 550 ms; head median of 400, 440, 1000 ms = 440 ms
-    assert row == "| equidreamer:D_1 | world model | 550.0 ms | 440.0 ms | **0.800×** | 0.800, 0.800, 1.000 |"
+    # base 500, 1000, 500, 1000 ms: median 750; head 400, 800, 600, 800: median 700
+    assert row == "| equidreamer:D_1 | world model | 750.0 ms | 700.0 ms | **0.800×** | 0.800–0.900 |"
