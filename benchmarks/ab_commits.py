@@ -46,15 +46,10 @@ def model_key(kind: str, symmetry) -> str:
 
 def models(text: str) -> tuple[str, ...]:
     """``--models``: comma-separated ``kind:group`` among ``dreamer_speed.py``'s contenders."""
+    from common import listed
     from dreamer_speed import CONTENDERS
 
-    valid = [model_key(kind, symmetry) for _, kind, symmetry in CONTENDERS]
-    chosen = tuple(m for m in text.split(",") if m)
-    unknown = [m for m in chosen if m not in valid]
-    if unknown or not chosen:
-        raise argparse.ArgumentTypeError(f"unknown model {','.join(unknown) or text!r}; "
-                                         f"valid: {', '.join(valid)}")
-    return chosen
+    return listed(text, [model_key(kind, symmetry) for _, kind, symmetry in CONTENDERS], "model")
 
 
 def posterior_scan(agent, batch: dict) -> float:

@@ -21,6 +21,16 @@ def provenance(*details: str, precision: str) -> str:
             f"Command: `{command}`")
 
 
+def listed(text: str, valid, what: str) -> tuple[str, ...]:
+    """A comma-separated option's items, each one of ``valid``; otherwise one error naming them."""
+    chosen = tuple(k for k in text.split(",") if k)
+    unknown = [k for k in chosen if k not in valid]
+    if unknown or not chosen:
+        raise argparse.ArgumentTypeError(f"unknown {what} {','.join(unknown) or text!r}; "
+                                         f"valid: {', '.join(valid)}")
+    return chosen
+
+
 def torch_details() -> tuple[str, str]:
     """The threads and torch build a timing ran with."""
     import torch

@@ -42,7 +42,7 @@ from equinn.fourier import block_product_choices
 from groups import C, D
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import arguments, precision_lines, product_rates, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
+from common import arguments, listed, precision_lines, product_rates, provenance, torch_details, write_report  # noqa: E402 - needs the sys.path entry above
 
 CARTPOLE = Symmetry(D(1), D(1).irrep(1, 0), {"image": D(1).trivial * 3})
 REACHER = Symmetry(D(2), D(2).irrep(1, 0) * 2, {"image": D(2).trivial * 3})
@@ -62,12 +62,7 @@ KINDS = tuple(dict.fromkeys(kind for _, kind, _ in CONTENDERS))
 
 def agent_kinds(text: str) -> tuple[str, ...]:
     """``--agents``: comma-separated kinds among the contenders'."""
-    kinds = tuple(k for k in text.split(",") if k)
-    unknown = [k for k in kinds if k not in KINDS]
-    if unknown or not kinds:
-        raise argparse.ArgumentTypeError(f"unknown agent kind {','.join(unknown) or text!r}; "
-                                         f"valid: {', '.join(KINDS)}")
-    return kinds
+    return listed(text, KINDS, "agent kind")
 
 
 def counts(text: str) -> tuple[int, ...]:
