@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 import envs.manipulation as manipulation
+from envs.audit import markdown
 from envs.manipulation import experts
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -73,19 +74,6 @@ def pybullet_version() -> str:
     return f"pybullet API {pybullet.getAPIVersion()}"
 
 
-def markdown(rows: list[dict]) -> list[str]:
-    keys = list(rows[0])
-
-    def cell(v):
-        return f"{v:.3g}" if isinstance(v, float) else str(v)
-
-    return [
-        "| " + " | ".join(keys) + " |",
-        "|" + "---|" * len(keys),
-        *["| " + " | ".join(cell(r[k]) for k in keys) + " |" for r in rows],
-    ]
-
-
 def main():
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -130,7 +118,7 @@ def main():
     ]
     for task in manipulation.TASKS:
         lines += [
-            "", f"**{task}**", "", *markdown(manipulation.audit(task, args.samples, 0, args.audit_steps))
+            "", f"**{task}**", "", markdown(manipulation.audit(task, args.samples, 0, args.audit_steps))
         ]
     write_report("\n".join(lines) + "\n", args.out)
     return 0 if ok else 1

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -320,6 +321,23 @@ def test_audit_cli_user_errors_are_one_line(capsys, argv, message):
 def test_audit_cli_entry_point_has_no_traceback():
     out = subprocess.run([sys.executable, "-m", "envs.audit", "task=nope"], capture_output=True, text=True)
     assert out.returncode == 2 and "Traceback" not in out.stderr and "cartpole_swingup" in out.stderr
+
+
+def test_audit_report_names_machine_commit_and_command(tmp_path, capsys):
+    """benchmarks/dmc_audit.py: the tables of the audit CLI under a provenance line."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import dmc_audit
+
+    out = tmp_path / "audit.md"
+    assert dmc_audit.main(["--tasks", "cup_catch", "--samples", "1", "--steps", "2", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "Machine: " in text and "Code: " in text and "precision none" in text
+    table = text.split("### cup_catch\n\n", 1)[1].strip().splitlines()
+    assert table[0].startswith("| element |")
+    assert [line.split("|")[1].strip() for line in table[2:]] == ["e", "f"]
+    with pytest.raises(SystemExit) as stop:
+        dmc_audit.main(["--tasks", "cartpole"])
+    assert stop.value.code == 2 and "unknown task 'cartpole'; valid: " in capsys.readouterr().err
 
 
 # -- errors users make ----------------------------------------------------------------------------------
