@@ -183,6 +183,17 @@ def recipe(name: str) -> ModelConfig:
     return ModelConfig().replace(**RECIPES[name])
 
 
+def matching_recipe(model: dict) -> str | None:
+    """The recipe whose model settings a run's model settings (as its config.json keeps them) are, if
+    one is: a run that set a recipe's values one by one ran that recipe. Settings the run's config
+    does not name (added since) are not compared."""
+    for name in RECIPES:
+        settings = dataclasses.asdict(recipe(name))
+        if all(settings.get(k, v) == v for k, v in model.items()):
+            return name
+    return None
+
+
 ENCODER_WEIGHTS = ("auto", "imagenet", "in_domain", "random")
 PRETRAIN_SOURCES = ("policy", "states")
 

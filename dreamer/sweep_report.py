@@ -37,7 +37,7 @@ import numpy as np
 import envs
 from cli import UserError
 
-from .config import AGENTS
+from .config import AGENTS, TrainConfig, matching_recipe
 from .launch import listed
 from .runs import column, read_run
 
@@ -282,16 +282,19 @@ def provenance(run: dict) -> dict:
 
 
 def changed_settings(run: dict) -> dict:
-    """The run's settings that differ from ``dreamer.train``'s defaults for its task and agent (its
-    default recipe's model settings included; flat dotted keys)."""
+    """The run's settings that differ from ``dreamer.train``'s defaults for its task and agent (flat
+    dotted keys). Its model settings count against the recipe they match (``recipe`` is named where
+    that is not the default one), or, matching none, against its own recipe's."""
     from .train import parse  # the defaults the training command gives, recipe and all
 
     config = run["config"]
-    defaults = parse([f"task={config['task']}", f"agent={config['agent']}"]).resolved()
+    name = matching_recipe(config["model"]) or config["recipe"]
+    defaults = parse([f"task={config['task']}", f"agent={config['agent']}", f"recipe={name}"]).resolved()
     defaults = _flat(dataclasses.asdict(defaults))
     settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
-    return {k: v for k, v in settings.items()
-            if k not in RUN_PLACE | {"seed"} and defaults.get(k) != v}
+    changed = {k: v for k, v in settings.items()
+               if k not in RUN_PLACE | {"seed", "recipe"} and defaults.get(k) != v}
+    return ({"recipe": name} if name != TrainConfig.recipe else {}) | changed
 
 
 def _flat(d: dict, prefix: str = "") -> dict:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dreamer import report, sweep_report
+from dreamer.config import TrainConfig, recipe
 from dreamer.train import parse
 
 
@@ -129,6 +130,27 @@ def test_folders_pool_their_runs_and_settings_that_differ_name_the_arms(tmp_path
         assert {r["agent"] for r in csv.DictReader(f) if "reference" not in r["agent"]} == {
             "equidreamer", "equidreamer exact_symmetry=true"}
     assert "Left out" not in (chosen / "aggregates.md").read_text()
+
+
+def test_a_run_is_at_the_recipe_its_model_settings_match_whatever_recipe_it_named(tmp_path, capsys):
+    """A run that set today's default recipe's values one by one on an older recipe ran the default;
+    a run of another recipe is named by it, with only what it changed beyond it."""
+    curve = [(s, 100.0) for s in range(10_000, 100_001, 10_000)]
+    by_hand = dataclasses.asdict(recipe(TrainConfig.recipe))
+    table2 = dict(dataclasses.asdict(recipe("paper_table2")), horizon=10)
+    root = _folder(tmp_path / "sweep", [
+        (("cartpole_swingup", "equidreamer", 0, curve, [], 100_000), {"recipe": "table2_backprop",
+                                                                     "model": by_hand}),
+        (("cartpole_swingup", "equidreamer", 1, curve, [], 100_000), {}),
+        (("cartpole_swingup", "equidreamer", 2, curve, [], 100_000), {"recipe": "paper_table2",
+                                                                     "model": table2})])
+    out = tmp_path / "out"
+    assert report.main([f"sweep={root}", f"out={out}"]) == 0
+    runs = {r["seed"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
+    assert runs[0]["changed_settings"] == runs[1]["changed_settings"] == {"train_ratio": 64.0}
+    assert runs[2]["changed_settings"] == {"recipe": "paper_table2", "train_ratio": 64.0, "model.horizon": 10}
+    assert [runs[s]["arm"] for s in range(3)] == ["equidreamer"] * 2 + ["equidreamer model.horizon=10 "
+                                                                       "recipe=paper_table2"]
 
 
 def test_the_runs_reports_pool_as_their_runs_do_and_a_run_named_twice_counts_once(sweep, tmp_path, capsys):
