@@ -37,7 +37,7 @@ import numpy as np
 import envs
 from cli import UserError
 
-from .config import AGENTS, TrainConfig, matching_recipe
+from .config import AGENTS, RECIPES, TrainConfig, matching_recipe
 from .launch import listed
 from .runs import column, read_run
 
@@ -289,7 +289,8 @@ def changed_settings(run: dict) -> dict:
 
     config = run["config"]
     name = matching_recipe(config["model"]) or config["recipe"]
-    defaults = parse([f"task={config['task']}", f"agent={config['agent']}", f"recipe={name}"]).resolved()
+    base = name if name in RECIPES else TrainConfig.recipe  # renamed since: counted against the default
+    defaults = parse([f"task={config['task']}", f"agent={config['agent']}", f"recipe={base}"]).resolved()
     defaults = _flat(dataclasses.asdict(defaults))
     settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
     changed = {k: v for k, v in settings.items()

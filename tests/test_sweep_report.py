@@ -143,12 +143,17 @@ def test_a_run_is_at_the_recipe_its_model_settings_match_whatever_recipe_it_name
                                                                      "model": by_hand}),
         (("cartpole_swingup", "equidreamer", 1, curve, [], 100_000), {}),
         (("cartpole_swingup", "equidreamer", 2, curve, [], 100_000), {"recipe": "paper_table2",
+                                                                     "model": table2}),
+        (("cartpole_swingup", "equidreamer", 3, curve, [], 100_000), {"recipe": "renamed_since",
                                                                      "model": table2})])
     out = tmp_path / "out"
     assert report.main([f"sweep={root}", f"out={out}"]) == 0
     runs = {r["seed"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
     assert runs[0]["changed_settings"] == runs[1]["changed_settings"] == {"train_ratio": 64.0}
     assert runs[2]["changed_settings"] == {"recipe": "paper_table2", "train_ratio": 64.0, "model.horizon": 10}
+    assert runs[3]["changed_settings"]["recipe"] == "renamed_since"  # unknown here: against the default
+    assert runs[3]["changed_settings"]["model.horizon"] == 10
+    assert "model.entropy" in runs[3]["changed_settings"]
     assert [runs[s]["arm"] for s in range(3)] == ["equidreamer"] * 2 + ["equidreamer model.horizon=10 "
                                                                        "recipe=paper_table2"]
 
