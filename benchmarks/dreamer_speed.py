@@ -1,7 +1,7 @@
 """Cost of one update on this machine, per group and precision, and the parameter counts of table 1.
 
     python benchmarks/dreamer_speed.py [--recipe NAME] [--agents KIND,...] [--imag-last K,...]
-                                       [--peer-python VENV/bin/python]
+                                       [--compile] [--peer-python VENV/bin/python]
         # writes benchmarks/results/dreamer_speed.md
 
 Batch 16 × 64 of cached embeddings (512 regular fields, as the frame-averaged ResNet-18 gives),
@@ -15,7 +15,10 @@ the DreamerV3 baseline (both read a batch of 64×64 frames: they train their enc
 reconstructs the frames), each in both precisions (``--agents`` keeps the rows of those agent
 kinds, and Dreamer+'s, the base of the ratios). ``--imag-last`` adds, for each K, every model again
 with ``model.imag_last=K`` (imagination from the last K steps of each window, 16·K states), timed in
-the same rounds. Every layer out of regular fields takes the product that ``equinn.fourier``
+the same rounds. ``--compile`` adds every model again with its RSSM's time-loop steps compiled
+(``compile=true``, :meth:`dreamer.rssm.RSSM.compile_steps`), timed in the same rounds, and reports
+what compiling took (the first update of each, inductor's cache in a fresh folder: what a first run
+on a machine pays). Every layer out of regular fields takes the product that ``equinn.fourier``
 measured faster here.
 With ``--peer-python``, SheepRL's DreamerV3 update (``benchmarks/peers.py``, run in that venv: it
 cannot share ours) is timed in the same run, after ours, with the same threads and allocator setting.
@@ -29,6 +32,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -170,24 +174,36 @@ def main() -> int:
                             help=f"comma-separated agent kinds to time (default: all of {','.join(KINDS)})")
         parser.add_argument("--imag-last", type=counts, default=(),
                             help="also time every model with model.imag_last=K, for each K of K,...")
+        parser.add_argument("--compile", action="store_true",
+                            help="also time every model with its RSSM's steps compiled (compile=true)")
 
     args = arguments(__doc__, "dreamer_speed", rounds=5, extra=extra)
     cfg = recipe(args.recipe)
     chosen = [c for c in CONTENDERS if c[1] in ("dreamer_plus", *args.agents)]
-    timed = [(name, kind, symmetry, cfg) for name, kind, symmetry in chosen]
-    timed += [(f"{name}, imag_last={k}", kind, symmetry, cfg.replace(imag_last=k))
+    timed = [(name, kind, symmetry, cfg, False) for name, kind, symmetry in chosen]
+    timed += [(f"{name}, imag_last={k}", kind, symmetry, cfg.replace(imag_last=k), False)
               for k in args.imag_last for name, kind, symmetry in chosen]
-    rows, rates = {}, {}
+    if args.compile:
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="inductor-")
+        timed += [(f"{name}, compiled", *rest[:-1], True) for name, *rest in timed]
+    rows, rates, compiling = {}, {}, {}
     for dtype in args.precisions:
         contenders = {}
-        for name, kind, symmetry, model_cfg in timed:
+        for name, kind, symmetry, model_cfg, compile_steps in timed:
             torch.manual_seed(0)
             agent = Agent(kind, symmetry, model_cfg, rho_embed=resnet_embedding(kind, symmetry),
                           compute_dtype=dtype)
             contenders[name] = (agent, batch_for(agent))
+            if compile_steps:
+                agent.world_model.rssm.compile_steps()
+                compiling[name, dtype] = sum(one_update(*contenders[name]))
         before = gemm_rate(dtype)
-        for name, (wm, ac) in time_updates(contenders, args.rounds).items():
-            rows[name, dtype] = (wm, ac, update_flops(*contenders[name]))
+        times = time_updates(contenders, args.rounds)
+        # a compiled model's products are its eager twin's (counted eagerly: dynamo would compile
+        # again under the counter's dispatch mode)
+        flops = {name: update_flops(*contenders[name]) for name in times if not name.endswith(", compiled")}
+        for name, (wm, ac) in times.items():
+            rows[name, dtype] = (wm, ac, flops[name.removesuffix(", compiled")])
         rates[dtype] = max(before, gemm_rate(dtype))  # measured on either side of the updates
         del contenders
     peer = None
@@ -226,6 +242,10 @@ def main() -> int:
             lines.append(f"| {PEER} | {label(dtype)} | — | — | {t:.3f} s | {p['flops'] / 1e9:.0f} | "
                          f"{floor:.3f} s | {t / floor:.1f}× | {t / base:.2f}× |")
     fourier = sorted(k for k, v in block_product_choices().items() if v)
+    if compiling:
+        took = ", ".join(f"{name.removesuffix(', compiled')} {label(dtype)} {s:.0f} s"
+                         for (name, dtype), s in compiling.items())
+        lines += ["", f"Compiling (the first update of each compiled model, inductor's cache fresh): {took}."]
     lines += [
         "",
         "GFLOP: the matrix products of one update as torch.utils.flop_counter counts them, on the product "

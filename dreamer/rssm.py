@@ -24,6 +24,8 @@ from torch import nn
 from equinn import EquivariantGRUCell, EquivariantLayerNorm, EquivariantLinear, EquivariantMLP, expand_once
 from groups import Representation
 
+from .runtime import compiled
+
 
 @dataclass
 class State:
@@ -109,6 +111,32 @@ class RSSM(nn.Module):
         h = self.gru(self._gru_input(state.z, self.gru_in_a(action)), state.h)
         return State(h, *self.prior(h, noise))
 
+    def posterior_step(self, state: State, keep: torch.Tensor, action_part: torch.Tensor,
+                       embed_part: torch.Tensor, noise: torch.Tensor) -> State:
+        """One step of :meth:`posterior`: h_t from the previous state (zeroed where ``keep`` is 0, a new
+        episode) and a_{t-1}'s part of the GRU input, then q(z_t | h_t, e_t) from e_t's part."""
+        h, z = state.h * keep.to(state.h.dtype), state.z * keep.to(state.z.dtype)
+        h = self.gru(self._gru_input(z, action_part), h)
+        out = self.posterior_out(F.silu(self.posterior_norm(self.posterior_h(h) + embed_part)))
+        return State(h, *self._gaussian(out, noise))
+
+    def compile_steps(self) -> None:
+        """Run :meth:`posterior_step` and :meth:`imagine_step` through ``torch.compile`` (inductor,
+        eager where compiling fails) in every step of a sequence but its first.
+
+        The first step stays eager: it expands the weights (once per sequence, :func:`expand_once`)
+        and makes the layers' measured choices (:mod:`equinn.fourier`), so the compiled steps see
+        only the expanded tensors, Python state that would otherwise be traced and guarded, and
+        compile once per batch shape, dtype and grad mode rather than once per update.
+        """
+        self.__dict__["_compiled"] = {name: compiled(getattr(self, name), f"RSSM.{name}")
+                                      for name in ("posterior_step", "imagine_step")}
+
+    def _step(self, name: str, t: int):
+        """The step function ``name`` for step ``t`` of a sequence (see :meth:`compile_steps`)."""
+        eager = getattr(self, name)
+        return eager if t == 0 else self.__dict__.get("_compiled", {}).get(name, eager)
+
     # -- sequences -----------------------------------------------------------------------------
     def observe(
         self,
@@ -150,11 +178,8 @@ class RSSM(nn.Module):
             embed_part = self.posterior_e(embed).unbind(0)
             action_part = self.gru_in_a(action * keep).unbind(0)
             for t in range(T):
-                h, z = state.h * keep[t].to(state.h.dtype), state.z * keep[t].to(state.z.dtype)
-                h = self.gru(self._gru_input(z, action_part[t]), h)
-                out = self.posterior_out(F.silu(self.posterior_norm(self.posterior_h(h) + embed_part[t])))
                 eps = torch.randn_like(state.z) if noise is None else noise[t]
-                state = State(h, *self._gaussian(out, eps))
+                state = self._step("posterior_step", t)(state, keep[t], action_part[t], embed_part[t], eps)
                 posts.append(state)
         return stack(posts)
 
@@ -169,6 +194,6 @@ class RSSM(nn.Module):
             for t in range(horizon):
                 action = policy(states[-1].feat)
                 eps = torch.randn_like(start.z) if noise is None else noise[t]
-                states.append(self.imagine_step(states[-1], action, eps))
+                states.append(self._step("imagine_step", t)(states[-1], action, eps))
                 actions.append(action)
         return stack(states), torch.stack(actions)

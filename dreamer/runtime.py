@@ -10,6 +10,9 @@ each large activation of an update is a fresh mmap whose pages fault in on first
 2-core machines here that made elementwise work on a 16384 × 724 float32 tensor 3–5× slower.
 :func:`keep_freed_memory` tells glibc to keep freed memory for reuse (the process's RSS then stays
 at its peak instead of oscillating around it).
+
+Compiling: :func:`compiled` is ``torch.compile`` (inductor) with eager as the fallback, for the
+step functions of the world model's time loops (:meth:`dreamer.rssm.RSSM.compile_steps`).
 """
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import platform
+import warnings
 
 import torch
 
@@ -66,6 +70,25 @@ def autocast(device: torch.device, dtype: torch.dtype):
     if dtype == torch.float32:
         return contextlib.nullcontext()
     return torch.autocast(device.type, dtype=dtype)
+
+
+def compiled(fn, name: str):
+    """``torch.compile(fn)``, or ``fn`` itself from the first call whose compiling fails (no working
+    C++ compiler, say), with one warning naming ``name``: compiling is a speed option, never a reason
+    for a run to stop."""
+    current = torch.compile(fn)
+
+    def call(*args):
+        nonlocal current
+        try:
+            return current(*args)
+        except torch._dynamo.exc.BackendCompilerFailed as e:
+            warnings.warn(f"torch.compile of {name} failed ({str(e).splitlines()[0]}); it runs eagerly",
+                          stacklevel=2)
+            current = fn
+            return fn(*args)
+
+    return call
 
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _M_MMAP_MAX = -1, -3, -4

@@ -40,6 +40,8 @@ class Session:
             self.agent = Agent(cfg.agent, declared, cfg.model, self.layout,
                                rho_embed=None if self.encoder is None else self.encoder.rho_out,
                                compute_dtype=self.compute_dtype).to(device)
+            if cfg.compile:
+                self.agent.world_model.rssm.compile_steps()
         except BaseException:
             self.env.close()
             raise

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+import dreamer.rssm
 from dreamer import evaluate, provenance, train
 
 # The smallest run that exercises every part of the pipeline. ψ reads 32² frames (a quarter of the
@@ -275,6 +276,24 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
     for s in sittings:
         assert s["code"] == provenance.code_version() and s["torch"] == torch.__version__ and s["machine"]
         assert s["started"].endswith("+00:00") and s["device"] == "cpu"
+
+
+def test_compile_true_takes_the_rssm_steps_through_torch_compile_and_may_be_dropped_on_resume(tmp_path,
+                                                                                               monkeypatch):
+    # the compilation itself is tests/test_compile.py's; here a spy in its place shows which steps take it
+    calls = []
+
+    def spy(fn, name):
+        return lambda *args: calls.append(name) or fn(*args)
+
+    monkeypatch.setattr(dreamer.rssm, "compiled", spy)
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "compile=true") == 0
+    assert set(calls) == {"RSSM.posterior_step", "RSSM.imagine_step"}
+    calls.clear()
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 0  # a process setting, not the run's
+    assert calls == []
+    sittings = [json.loads(line) for line in (tmp_path / "run" / "sittings.jsonl").read_text().splitlines()]
+    assert [s["env_steps"] for s in sittings] == [0, 80]
 
 
 def test_code_version_names_this_checkout():
