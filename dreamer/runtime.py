@@ -73,16 +73,17 @@ def autocast(device: torch.device, dtype: torch.dtype):
 
 
 def compiled(fn, name: str):
-    """``torch.compile(fn)``, or ``fn`` itself from the first call whose compiling fails (no working
-    C++ compiler, say), with one warning naming ``name``: compiling is a speed option, never a reason
-    for a run to stop."""
-    current = torch.compile(fn)
+    """``torch.compile(fn)`` as one graph, or ``fn`` itself from the first call whose compiling fails
+    (no working C++ compiler, or code that dynamo would split into pieces — each piece recompiled per
+    layer, slower than eager), with one warning naming ``name``: compiling is a speed option, never a
+    reason for a run to stop."""
+    current = torch.compile(fn, fullgraph=True)
 
     def call(*args):
         nonlocal current
         try:
             return current(*args)
-        except torch._dynamo.exc.BackendCompilerFailed as e:
+        except (torch._dynamo.exc.BackendCompilerFailed, torch._dynamo.exc.Unsupported) as e:
             warnings.warn(f"torch.compile of {name} failed ({str(e).splitlines()[0]}); it runs eagerly",
                           stacklevel=2)
             current = fn

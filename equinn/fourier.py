@@ -295,10 +295,10 @@ def _terms(coefficients: np.ndarray) -> tuple[tuple[float, int], ...]:
     return tuple(sorted(terms, key=lambda t: t[0] != 1))
 
 
-def _combine_into(out: torch.Tensor, parts, terms) -> torch.Tensor:
-    """out = Σ c · parts[i] over the (c, i) terms, in fused passes (a · x + b · y is one). ``out``
-    may be a strided view — the transforms write the coordinates of regular fields in place — so the
-    partial sums stay contiguous and only the last pass writes it."""
+def _combine_into(out: torch.Tensor | None, parts, terms) -> torch.Tensor:
+    """out = Σ c · parts[i] over the (c, i) terms, in fused passes (a · x + b · y is one); a new
+    tensor for ``out=None``. ``out`` may be a strided view — the transforms write the coordinates of
+    regular fields in place — so the partial sums stay contiguous and only the last pass writes it."""
     (c0, i0), rest = terms[0], terms[1:]
     if not rest:
         return torch.mul(parts[i0], c0, out=out)
@@ -317,8 +317,10 @@ def _with_pairs(parts, pairs) -> list:
 
 def _synthesize(parts, sums: _SignSums) -> torch.Tensor:
     """(N, F, n) with [..., a] = Σ_k S[k, a] parts[k], parts (N, F) each."""
-    y = parts[0].new_empty(*parts[0].shape, len(sums.columns))
     parts = _with_pairs(parts, sums.column_pairs)
+    if torch.compiler.is_compiling():  # dynamo traces no strided out=, and inductor fuses the stack
+        return torch.stack([_combine_into(None, parts, terms) for terms in sums.columns], -1)
+    y = parts[0].new_empty(*parts[0].shape, len(sums.columns))
     for a, terms in enumerate(sums.columns):
         _combine_into(y[..., a], parts, terms)
     return y
@@ -327,7 +329,7 @@ def _synthesize(parts, sums: _SignSums) -> torch.Tensor:
 def _analyse(fields: torch.Tensor, sums: _SignSums) -> tuple[torch.Tensor, ...]:
     """u_k = Σ_a S[k, a] fields[..., a] for each row k of S, (N, F) each."""
     xs = _with_pairs(fields.unbind(-1), sums.row_pairs)
-    return tuple(_combine_into(fields.new_empty(fields.shape[:-1]), xs, terms) for terms in sums.rows)
+    return tuple(_combine_into(None, xs, terms) for terms in sums.rows)
 
 
 class _Analysis(torch.autograd.Function):

@@ -73,7 +73,9 @@ def test_compiled_loops_give_eager_floats_and_gradients_and_compile_once(compile
     for seed in range(3):
         inputs = _inputs(eager, seed=seed)
         # after the first sequence (which compiles), new weights and inputs must reuse the compilation
-        with torch._dynamo.config.patch(error_on_recompile=seed > 0):
+        # and compile as one graph: a graph break would warn and run eagerly
+        with torch._dynamo.config.patch(error_on_recompile=seed > 0), warnings.catch_warnings():
+            warnings.filterwarnings("error", message="torch.compile of")
             outs, grads = _loops(compiled_rssm, *inputs)
         outs_e, grads_e = _loops(eager, *inputs)
         assert len(grads) == len(grads_e) == len(list(eager.parameters()))
@@ -118,7 +120,7 @@ def test_a_step_whose_compiling_fails_runs_eagerly_after_one_warning(monkeypatch
     outs_e, grads_e = _loops(eager, *inputs)
     for a, b in zip(outs + grads, outs_e + grads_e):
         assert torch.equal(a, b)  # the eager functions themselves
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # warned once: later sequences run eagerly without a word
+    with warnings.catch_warnings():  # warned once: later sequences run eagerly without a word
+        warnings.filterwarnings("error", message="torch.compile of")
         _loops(rssm, *inputs)
     torch._dynamo.reset()
