@@ -15,8 +15,8 @@ the DreamerV3 baseline (both read a batch of 64×64 frames: they train their enc
 reconstructs the frames), each in both precisions (``--agents`` keeps the rows of those agent
 kinds, and Dreamer+'s, the base of the ratios). ``--imag-last`` adds, for each K, every model again
 with ``model.imag_last=K`` (imagination from the last K steps of each window, 16·K states), timed in
-the same rounds. ``--compile`` adds every model again with its RSSM's time-loop steps compiled
-(``compile=true``, :meth:`dreamer.rssm.RSSM.compile_steps`), timed in the same rounds, and reports
+the same rounds. ``--compile`` adds every model again with its posterior scan's step compiled
+(``compile=true``, :meth:`dreamer.rssm.RSSM.compile_posterior`), timed in the same rounds, and reports
 what compiling took (the first update of each, inductor's cache in a fresh folder: what a first run
 on a machine pays). Every layer out of regular fields takes the product that ``equinn.fourier``
 measured faster here.
@@ -175,7 +175,7 @@ def main() -> int:
         parser.add_argument("--imag-last", type=counts, default=(),
                             help="also time every model with model.imag_last=K, for each K of K,...")
         parser.add_argument("--compile", action="store_true",
-                            help="also time every model with its RSSM's steps compiled (compile=true)")
+                            help="also time every model with its posterior step compiled (compile=true)")
 
     args = arguments(__doc__, "dreamer_speed", rounds=5, extra=extra)
     cfg = recipe(args.recipe)
@@ -189,13 +189,13 @@ def main() -> int:
     rows, rates, compiling = {}, {}, {}
     for dtype in args.precisions:
         contenders = {}
-        for name, kind, symmetry, model_cfg, compile_steps in timed:
+        for name, kind, symmetry, model_cfg, compile_posterior in timed:
             torch.manual_seed(0)
             agent = Agent(kind, symmetry, model_cfg, rho_embed=resnet_embedding(kind, symmetry),
                           compute_dtype=dtype)
             contenders[name] = (agent, batch_for(agent))
-            if compile_steps:
-                agent.world_model.rssm.compile_steps()
+            if compile_posterior:
+                agent.world_model.rssm.compile_posterior()
                 compiling[name, dtype] = sum(one_update(*contenders[name]))
         before = gemm_rate(dtype)
         times = time_updates(contenders, args.rounds)

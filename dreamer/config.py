@@ -266,8 +266,8 @@ class TrainConfig:
     # default until a learning A/B shows that bf16 learns as float32 does.
     precision: str = "float32"
     threads: int = 2             # CPU threads for torch
-    # the world model's time-loop steps through torch.compile (RSSM.compile_steps; inductor, eager
-    # where compiling fails): the same floats to rounding, minutes of compiling when a process starts
+    # the posterior scan's step through torch.compile (RSSM.compile_posterior; inductor, eager where
+    # compiling fails): the same floats to rounding, a minute of compiling when a process starts
     compile: bool = False
     progress: bool = True
     # the model settings start from this recipe (RECIPES); model.* keys then override them

@@ -120,22 +120,18 @@ class RSSM(nn.Module):
         out = self.posterior_out(F.silu(self.posterior_norm(self.posterior_h(h) + embed_part)))
         return State(h, *self._gaussian(out, noise))
 
-    def compile_steps(self) -> None:
-        """Run :meth:`posterior_step` and :meth:`imagine_step` through ``torch.compile`` (inductor,
-        eager where compiling fails) in every step of a sequence but its first.
+    def compile_posterior(self) -> None:
+        """Run :meth:`posterior_step` through ``torch.compile`` (inductor, one graph; eager where
+        compiling fails) in every step of a sequence but its first.
 
         The first step stays eager: it expands the weights (once per sequence, :func:`expand_once`)
-        and makes the layers' measured choices (:mod:`equinn.fourier`), so the compiled steps see
-        only the expanded tensors, Python state that would otherwise be traced and guarded, and
-        compile once per batch shape, dtype and grad mode rather than once per update.
+        and makes the layers' measured choices (:mod:`equinn.fourier`), so the compiled step sees
+        only the expanded tensors, not Python state that it would trace and guard, and compiles once
+        per batch shape, dtype and grad mode rather than once per update. Only the posterior scan:
+        its 16-row steps wait on elementwise work that compiling fuses, where the imagination step's
+        256 rows wait on products, and compiled it ran no faster (docs/speed.md).
         """
-        self.__dict__["_compiled"] = {name: compiled(getattr(self, name), f"RSSM.{name}")
-                                      for name in ("posterior_step", "imagine_step")}
-
-    def _step(self, name: str, t: int):
-        """The step function ``name`` for step ``t`` of a sequence (see :meth:`compile_steps`)."""
-        eager = getattr(self, name)
-        return eager if t == 0 else self.__dict__.get("_compiled", {}).get(name, eager)
+        self.__dict__["_compiled_posterior_step"] = compiled(self.posterior_step, "RSSM.posterior_step")
 
     # -- sequences -----------------------------------------------------------------------------
     def observe(
@@ -177,9 +173,11 @@ class RSSM(nn.Module):
             # add a whole sequence's gradient for each t)
             embed_part = self.posterior_e(embed).unbind(0)
             action_part = self.gru_in_a(action * keep).unbind(0)
+            later = self.__dict__.get("_compiled_posterior_step", self.posterior_step)  # compile_posterior
             for t in range(T):
                 eps = torch.randn_like(state.z) if noise is None else noise[t]
-                state = self._step("posterior_step", t)(state, keep[t], action_part[t], embed_part[t], eps)
+                step = later if t else self.posterior_step
+                state = step(state, keep[t], action_part[t], embed_part[t], eps)
                 posts.append(state)
         return stack(posts)
 
@@ -194,6 +192,6 @@ class RSSM(nn.Module):
             for t in range(horizon):
                 action = policy(states[-1].feat)
                 eps = torch.randn_like(start.z) if noise is None else noise[t]
-                states.append(self._step("imagine_step", t)(states[-1], action, eps))
+                states.append(self.imagine_step(states[-1], action, eps))
                 actions.append(action)
         return stack(states), torch.stack(actions)

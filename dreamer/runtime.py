@@ -12,7 +12,7 @@ each large activation of an update is a fresh mmap whose pages fault in on first
 at its peak instead of oscillating around it).
 
 Compiling: :func:`compiled` is ``torch.compile`` (inductor) with eager as the fallback, for the
-step functions of the world model's time loops (:meth:`dreamer.rssm.RSSM.compile_steps`).
+step of the posterior scan (:meth:`dreamer.rssm.RSSM.compile_posterior`).
 """
 from __future__ import annotations
 

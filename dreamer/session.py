@@ -41,7 +41,7 @@ class Session:
                                rho_embed=None if self.encoder is None else self.encoder.rho_out,
                                compute_dtype=self.compute_dtype).to(device)
             if cfg.compile:
-                self.agent.world_model.rssm.compile_steps()
+                self.agent.world_model.rssm.compile_posterior()
         except BaseException:
             self.env.close()
             raise

@@ -1,6 +1,7 @@
-"""The compiled time loops (``RSSM.compile_steps``, ``compile=true``): the same floats as eager to
-rounding, exactly equivariant in float64, one compilation for every later sequence, eager where
-compiling fails — with the dense products and with the Fourier-basis ones (custom autograd)."""
+"""The compiled posterior scan (``RSSM.compile_posterior``, ``compile=true``): the same floats and
+gradients as eager to rounding, exactly equivariant in float64, one compilation for every later
+sequence, eager where compiling fails — with the dense products and with the Fourier-basis ones
+(custom autograd)."""
 import warnings
 
 import pytest
@@ -42,7 +43,8 @@ def _imagine(rssm, start, actions, noise):
 
 
 def _loops(rssm, embed, action, is_first, noise, actions, prior_noise):
-    """The posterior scan and the imagination out of its states, a loss of both, and its gradients."""
+    """The posterior scan (compiled or not) and the imagination out of its states, a loss of both, and its
+    gradients."""
     rssm.zero_grad(set_to_none=True)
     post, prior = rssm.observe(embed, action, is_first, noise=noise)
     traj = _imagine(rssm, post.flatten(), actions, prior_noise)
@@ -62,13 +64,13 @@ def compiled_rssm(request):
     torch._dynamo.reset()
     previous = equinn.fourier.set_block_product(request.param)
     rssm = _rssm()
-    rssm.compile_steps()
+    rssm.compile_posterior()
     yield rssm
     equinn.fourier.set_block_product(previous)
     torch._dynamo.reset()
 
 
-def test_compiled_loops_give_eager_floats_and_gradients_and_compile_once(compiled_rssm):
+def test_the_compiled_scan_gives_eager_floats_and_gradients_and_compiles_once(compiled_rssm):
     eager = _rssm()
     for seed in range(3):
         inputs = _inputs(eager, seed=seed)
@@ -88,7 +90,7 @@ def test_compiled_loops_give_eager_floats_and_gradients_and_compile_once(compile
                 q.add_(step)
 
 
-def test_compiled_loops_are_equivariant(compiled_rssm):
+def test_the_compiled_scan_is_equivariant(compiled_rssm):
     rssm = compiled_rssm
     embed, action, is_first, noise, actions, prior_noise = _inputs(rssm, seed=7)
     # with gradients on, as in training, so the graphs compiled for it serve (no second compilation)
@@ -111,12 +113,11 @@ def test_a_step_whose_compiling_fails_runs_eagerly_after_one_warning(monkeypatch
     torch._dynamo.reset()
     monkeypatch.setattr(torch._inductor.config.cpp, "cxx", ("no-such-c++-compiler",))
     rssm, eager = _rssm(), _rssm()
-    rssm.compile_steps()
+    rssm.compile_posterior()
     inputs = _inputs(eager)
-    with pytest.warns(UserWarning, match=r"torch.compile of RSSM\.(posterior|imagine)_step failed") as caught:
+    with pytest.warns(UserWarning, match=r"torch.compile of RSSM\.posterior_step failed") as caught:
         outs, grads = _loops(rssm, *inputs)
-    assert sorted({str(w.message).split(" failed")[0] for w in caught}) == [
-        "torch.compile of RSSM.imagine_step", "torch.compile of RSSM.posterior_step"]
+    assert len([w for w in caught if "torch.compile of" in str(w.message)]) == 1
     outs_e, grads_e = _loops(eager, *inputs)
     for a, b in zip(outs + grads, outs_e + grads_e):
         assert torch.equal(a, b)  # the eager functions themselves

@@ -278,9 +278,9 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
         assert s["started"].endswith("+00:00") and s["device"] == "cpu"
 
 
-def test_compile_true_takes_the_rssm_steps_through_torch_compile_and_may_be_dropped_on_resume(tmp_path,
-                                                                                               monkeypatch):
-    # the compilation itself is tests/test_compile.py's; here a spy in its place shows which steps take it
+def test_compile_true_takes_the_posterior_step_through_torch_compile_and_may_be_dropped_on_resume(tmp_path,
+                                                                                                 monkeypatch):
+    # the compilation itself is tests/test_compile.py's; here a spy in its place shows what takes it
     calls = []
 
     def spy(fn, name):
@@ -288,7 +288,7 @@ def test_compile_true_takes_the_rssm_steps_through_torch_compile_and_may_be_drop
 
     monkeypatch.setattr(dreamer.rssm, "compiled", spy)
     assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "compile=true") == 0
-    assert set(calls) == {"RSSM.posterior_step", "RSSM.imagine_step"}
+    assert set(calls) == {"RSSM.posterior_step"}
     calls.clear()
     assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 0  # a process setting, not the run's
     assert calls == []
