@@ -168,9 +168,16 @@ class Expandable(nn.Module):
                 shared[form] = tensors
         if dtype is None or all(t is None or t.dtype == dtype for t in tensors):
             return tensors
-        return self.derived(
-            ("cast", dtype, form), tensors, lambda: tuple(None if t is None else t.to(dtype) for t in tensors)
-        )
+
+        def cast():
+            return tuple(None if t is None else t.to(dtype) for t in tensors)
+
+        if shared is None:
+            return self.derived(("cast", dtype, form), tensors, cast)
+        # in expand_once, with the expansion: a plain lookup, which a compiled step traces
+        if ("cast", dtype, form) not in shared:
+            shared["cast", dtype, form] = cast()
+        return shared["cast", dtype, form]
 
     def refresh(self) -> None:
         """Forget the cached expansion and everything derived from it (see the module docstring)."""

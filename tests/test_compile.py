@@ -125,3 +125,33 @@ def test_a_step_whose_compiling_fails_runs_eagerly_after_one_warning(monkeypatch
         warnings.filterwarnings("error", message="torch.compile of")
         _loops(rssm, *inputs)
     torch._dynamo.reset()
+
+
+U = 2.0**-8  # bfloat16's unit roundoff
+
+
+def test_the_compiled_scan_in_bfloat16_matches_eager_and_is_equivariant_to_its_rounding():
+    # Under autocast the compiled step rounds where eager does not (a fused elementwise chain keeps
+    # float32 inside and rounds once), so the two differ by bf16 roundings: ≤ 2u per layer output,
+    # and the GRU's state, a convex mix of the old one and the candidate, does not amplify them.
+    # Bound 4u relative per step, as one bf16 layer's (tests/test_precision.py).
+    torch._dynamo.reset()
+    rssm, eager = _rssm().float(), _rssm().float()
+    rssm.compile_posterior()
+    embed, action, is_first, noise, *_ = (t.float() if t.is_floating_point() else t
+                                          for t in _inputs(rssm, T=6))
+
+    def scan(model, embed, action, noise):
+        with torch.autocast("cpu", dtype=torch.bfloat16), warnings.catch_warnings():
+            warnings.filterwarnings("error", message="torch.compile of")  # compiled, as one graph
+            return model.observe(embed, action, is_first, noise=noise)[0].feat.float()
+
+    feat, feat_eager = scan(rssm, embed, action, noise), scan(eager, embed, action, noise)
+    for t in range(len(feat)):
+        assert _relative(feat[t], feat_eager[t]) <= 4 * U
+    for g in G.elements:  # the inputs moved in float32, outside autocast
+        moved = scan(rssm, act(rssm.rho_embed, g, embed), act(rssm.rho_action, g, action),
+                     act(rssm.rho_stoch, g, noise))
+        for t in range(len(feat)):
+            assert _relative(moved[t], act(rssm.rho_feat, g, feat[t])) <= 4 * U
+    torch._dynamo.reset()
