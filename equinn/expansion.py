@@ -168,16 +168,14 @@ class Expandable(nn.Module):
                 shared[form] = tensors
         if dtype is None or all(t is None or t.dtype == dtype for t in tensors):
             return tensors
-
-        def cast():
-            return tuple(None if t is None else t.to(dtype) for t in tensors)
-
-        if shared is None:
-            return self.derived(("cast", dtype, form), tensors, cast)
-        # in expand_once, with the expansion: a plain lookup, which a compiled step traces
-        if ("cast", dtype, form) not in shared:
-            shared["cast", dtype, form] = cast()
-        return shared["cast", dtype, form]
+        cast_key = ("cast", dtype, form)
+        if shared is not None and cast_key in shared:  # a plain lookup, which a compiled step can trace
+            return shared[cast_key]
+        cast = self.derived(cast_key, tensors,
+                            lambda: tuple(None if t is None else t.to(dtype) for t in tensors))
+        if shared is not None:
+            shared[cast_key] = cast
+        return cast
 
     def refresh(self) -> None:
         """Forget the cached expansion and everything derived from it (see the module docstring)."""

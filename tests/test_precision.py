@@ -86,6 +86,15 @@ def test_expansion_cast_once_per_sequence_under_autocast():
     assert len({id(w) for w in seen}) == 2  # input and hidden gates, each cast once for the four steps
     h.float().sum().backward()
     assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in cell.parameters())
+    # acting: in eval without gradients the expansion is cached, and its cast with it, across blocks
+    cell.eval()
+    seen.clear()
+    with mock.patch("torch.nn.functional.linear", lambda x, w, b=None: seen.append(w) or original(x, w, b)):
+        with torch.no_grad(), _bf16():
+            for _ in range(3):
+                with expand_once(cell):
+                    cell(torch.randn(1, 8), torch.zeros(1, 8))
+    assert len(seen) == 6 and len({id(w) for w in seen}) == 2
 
 
 def test_auto_precision_follows_native_bfloat16():
