@@ -5,7 +5,9 @@ goes to ``<logdir>/train.log``), so a launcher only decides where and how many r
 launch repeated after an interruption resumes each unfinished run from its checkpoint; finished runs
 are skipped (:func:`finished`). Launchers:
 
-- ``local``: subprocesses on this machine, ``parallel`` at a time;
+- ``local``: subprocesses on this machine, ``parallel`` at a time, each pinned to CPUs of its own
+  (``cpus`` of them) where this process may use enough of them (Linux), so that runs neither share
+  a core nor migrate between them; the sittings record each run's CPUs;
 - ``ray``: one Ray task per run with ``cpus`` CPUs and ``gpus`` GPUs, so the cluster packs as many as
   fit; ``ray.init()`` starts a local cluster on this machine, ``address=…`` joins an existing one;
 - ``slurm``: one job of a submitit array per run (``partition``, ``time_min``, ``cpus``, ``gpus``),
@@ -18,6 +20,7 @@ resources they ask for, and reach clusters this code never has to know about.
 """
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -99,17 +102,30 @@ def launch(runs: dict, cfg: LaunchConfig, out: Path, log=print) -> dict:
     """Run every ``runs[key]`` (``dreamer.train`` arguments) with ``cfg``'s launcher; exit status per key."""
     log(f"launching {len(runs)} runs with launcher={cfg.launcher}, {cfg.cpus_per_run()} CPUs each")
     if cfg.launcher == "local":
-        return _local(runs, cfg.parallel, log)
+        return _local(runs, cfg.parallel, log, cpu_slots(cfg.parallel, cfg.cpus_per_run()))
     if cfg.launcher == "ray":
         return _ray(runs, cfg)
     return _submitit(runs, cfg, out / "submitit")
 
 
-def _local(runs: dict, parallel: int, log) -> dict:
+def cpu_slots(parallel: int, cpus: int) -> list[frozenset[int]] | None:
+    """``parallel`` disjoint sets of ``cpus`` CPUs among those this process may use; None where there
+    are too few of them, or no CPU affinity to set (not Linux)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    mine = sorted(os.sched_getaffinity(0))
+    if len(mine) < parallel * cpus:
+        return None
+    return [frozenset(mine[i * cpus:(i + 1) * cpus]) for i in range(parallel)]
+
+
+def _local(runs: dict, parallel: int, log, slots: list[frozenset[int]] | None = None) -> dict:
     """Each run a ``dreamer.train`` process in a session of its own, so that a stop signal reaches it
     once, passed on from here: a signal to this process (Ctrl-C, ``kill``) goes to every running
-    run, each stops at a checkpoint, and the runs not started yet stay so."""
+    run, each stops at a checkpoint, and the runs not started yet stay so. With ``slots``, each run
+    is pinned to a free one of them from before its first instruction."""
     pending, active, codes = list(runs.items()), {}, {}
+    free = list(slots or [])
     with StopSignals() as stop:
         passed_on = False
         while pending or active:
@@ -117,7 +133,7 @@ def _local(runs: dict, parallel: int, log) -> dict:
                 passed_on = True
                 log(f"{stop.received.name}: passed on to the running runs ({len(active)}), "
                     f"{len(pending)} not started; rerun the same command to resume them all")
-                for proc, _ in active.values():
+                for proc, *_ in active.values():
                     proc.send_signal(stop.received)
                 pending = []
             while pending and len(active) < parallel:
@@ -125,15 +141,20 @@ def _local(runs: dict, parallel: int, log) -> dict:
                 logdir = logdir_of(args)
                 logdir.mkdir(parents=True, exist_ok=True)
                 out = open(logdir / "train.log", "a")
-                log(f"start {key}: python -m dreamer.train {' '.join(args)}")
+                slot = free.pop(0) if free else None
+                where = "" if slot is None else f" on CPUs {','.join(map(str, sorted(slot)))}"
+                log(f"start {key}{where}: python -m dreamer.train {' '.join(args)}")
+                pin = None if slot is None else lambda cpus=slot: os.sched_setaffinity(0, cpus)
                 proc = subprocess.Popen([sys.executable, "-m", "dreamer.train", *args], stdout=out,
-                                        stderr=out, start_new_session=True)
-                active[key] = (proc, out)
-            done = [k for k, (proc, _) in active.items() if proc.poll() is not None]
+                                        stderr=out, start_new_session=True, preexec_fn=pin)
+                active[key] = (proc, out, slot)
+            done = [k for k, (proc, *_) in active.items() if proc.poll() is not None]
             if not done:
                 time.sleep(2)
             for key in done:
-                proc, out = active.pop(key)
+                proc, out, slot = active.pop(key)
+                if slot is not None:
+                    free.append(slot)
                 out.close()
                 codes[key] = proc.returncode
                 log(f"done {key}: exit {proc.returncode}")

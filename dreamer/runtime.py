@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import os
 import platform
 import warnings
 
@@ -108,6 +109,8 @@ def keep_freed_memory() -> bool:
 
 
 def configure(threads: int) -> dict:
-    """Threads and allocator for a training or evaluation process; returns what was set."""
+    """Threads and allocator for a training or evaluation process; returns what was set, and the CPUs
+    this process may run on (where the system says: a sweep pins its runs)."""
     torch.set_num_threads(threads)
-    return {"threads": threads, "keep_freed_memory": keep_freed_memory()}
+    cpus = {"cpus": sorted(os.sched_getaffinity(0))} if hasattr(os, "sched_getaffinity") else {}
+    return {"threads": threads, "keep_freed_memory": keep_freed_memory(), **cpus}

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from cli import UserError
-from dreamer import sweep
+from dreamer import launch, sweep
 from dreamer.storage import read_jsonl
 
 from test_train import TINY
@@ -48,6 +48,23 @@ def test_two_runs_through_a_launcher_then_nothing_to_do(tmp_path, launcher):
     if launcher == "submitit_local":
         assert any((out / "submitit").iterdir())  # submitit's job files
     assert _sweep(args)["launched"] == 0  # resubmitted: both finished, nothing launched
+
+
+def test_cpu_slots_are_disjoint_sets_of_the_cpus_this_process_may_use(monkeypatch):
+    monkeypatch.setattr(launch.os, "sched_getaffinity", lambda pid: {2, 3, 5, 7, 11})
+    assert launch.cpu_slots(2, 2) == [{2, 3}, {5, 7}]
+    assert launch.cpu_slots(5, 1) == [{2}, {3}, {5}, {7}, {11}]
+    assert launch.cpu_slots(3, 2) is None  # too few: the runs are not pinned
+
+
+@pytest.mark.skipif(launch.cpu_slots(2, 1) is None, reason="pinning two runs needs two CPUs")
+def test_a_local_sweep_runs_each_run_on_cpus_of_its_own(tmp_path):
+    out = tmp_path / "sweep"
+    args = ["tasks=cartpole_swingup", "agents=equidreamer,dreamer_plus", "seeds=0", f"out={out}",
+            "parallel=2", *SMALL_RUNS, "steps=40"]
+    assert sweep.main(args) == 0
+    cpus = [read_jsonl(run / "sittings.jsonl")[-1]["cpus"] for run in sorted((out / "runs").iterdir())]
+    assert len(cpus) == 2 and all(len(c) == 1 for c in cpus) and cpus[0] != cpus[1]
 
 
 def test_an_interrupted_run_resumes_and_bad_sweeps_exit_2(tmp_path, capsys):
