@@ -14,6 +14,19 @@ from equinn.testing import act
 from groups import D
 
 G = D(1)  # cartpole's group: the action is the sign irrep
+
+
+def _have_compiler() -> bool:
+    from torch._inductor import cpp_builder
+
+    try:
+        cpp_builder.get_cpp_compiler()
+    except RuntimeError:
+        return False
+    return True
+
+
+needs_compiler = pytest.mark.skipif(not _have_compiler(), reason="inductor needs a C++ compiler (none found)")
 TOL = 1e-12  # float64: compiled and eager differ by the order of their floating-point sums only
 
 
@@ -70,6 +83,7 @@ def compiled_rssm(request):
     torch._dynamo.reset()
 
 
+@needs_compiler
 def test_the_compiled_scan_gives_eager_floats_and_gradients_and_compiles_once(compiled_rssm):
     eager = _rssm()
     for seed in range(3):
@@ -90,6 +104,7 @@ def test_the_compiled_scan_gives_eager_floats_and_gradients_and_compiles_once(co
                 q.add_(step)
 
 
+@needs_compiler
 def test_the_compiled_scan_is_equivariant(compiled_rssm):
     rssm = compiled_rssm
     embed, action, is_first, noise, actions, prior_noise = _inputs(rssm, seed=7)
@@ -130,6 +145,7 @@ def test_a_step_whose_compiling_fails_runs_eagerly_after_one_warning(monkeypatch
 U = 2.0**-8  # bfloat16's unit roundoff
 
 
+@needs_compiler
 def test_the_compiled_scan_in_bfloat16_matches_eager_and_is_equivariant_to_its_rounding():
     # Under autocast the compiled step rounds where eager does not (a fused elementwise chain keeps
     # float32 inside and rounds once), so the two differ by bf16 roundings: ≤ 2u per layer output,
