@@ -78,6 +78,10 @@ def compiled(fn, name: str):
     (no working C++ compiler, or code that dynamo would split into pieces — each piece recompiled per
     layer, slower than eager), with one warning naming ``name``: compiling is a speed option, never a
     reason for a run to stop."""
+    # For the whole process: no compiled backward donates its buffers, since a backward through the
+    # graph may retain it (the world model's gradient diagnostics take one per loss term), and a
+    # backward compiles lazily, when it first runs, so a setting scoped to the call would not reach it.
+    torch._functorch.config.donated_buffer = False
     current = torch.compile(fn, fullgraph=True)
 
     def call(*args):

@@ -55,13 +55,16 @@ def _imagine(rssm, start, actions, noise):
     return rssm.imagine(start, lambda feat: next(it), len(actions), noise)[0]
 
 
-def _loops(rssm, embed, action, is_first, noise, actions, prior_noise):
+def _loops(rssm, embed, action, is_first, noise, actions, prior_noise, retain=False):
     """The posterior scan (compiled or not) and the imagination out of its states, a loss of both, and its
-    gradients."""
+    gradients; with ``retain``, after a backward that keeps the graph, as the world model's gradient
+    diagnostics take (at a log step, after updates whose backward did not)."""
     rssm.zero_grad(set_to_none=True)
     post, prior = rssm.observe(embed, action, is_first, noise=noise)
     traj = _imagine(rssm, post.flatten(), actions, prior_noise)
     loss = sum(s.feat.sin().sum() + s.std.log().sum() for s in (post, prior, traj))
+    if retain:
+        torch.autograd.grad(post.feat.sum(), list(rssm.parameters()), retain_graph=True, allow_unused=True)
     loss.backward()
     grads = [p.grad.clone() for p in rssm.parameters() if p.grad is not None]
     return [post.feat, prior.mean, prior.std, traj.feat, traj.mean, traj.std], grads
@@ -92,8 +95,8 @@ def test_the_compiled_scan_gives_eager_floats_and_gradients_and_compiles_once(co
         # and compile as one graph: a graph break would warn and run eagerly
         with torch._dynamo.config.patch(error_on_recompile=seed > 0), warnings.catch_warnings():
             warnings.filterwarnings("error", message="torch.compile of")
-            outs, grads = _loops(compiled_rssm, *inputs)
-        outs_e, grads_e = _loops(eager, *inputs)
+            outs, grads = _loops(compiled_rssm, *inputs, retain=seed > 0)
+        outs_e, grads_e = _loops(eager, *inputs, retain=seed > 0)
         assert len(grads) == len(grads_e) == len(list(eager.parameters()))
         for a, b in zip(outs + grads, outs_e + grads_e):
             assert _relative(a, b) <= TOL

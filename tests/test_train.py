@@ -3,6 +3,7 @@ import errno
 import importlib.metadata
 import json
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import torch
 
 import dreamer.rssm
 from dreamer import evaluate, provenance, train
+from test_compile import needs_compiler
 
 # The smallest run that exercises every part of the pipeline. ψ reads 32² frames (a quarter of the
 # convolutions at 64², which dominate evaluation episodes); tests/test_encoder.py checks ψ at 64².
@@ -278,16 +280,21 @@ def test_resume_continues_counters_and_replay(tmp_path, capsys):
         assert s["started"].endswith("+00:00") and s["device"] == "cpu"
 
 
+@needs_compiler
 def test_compile_true_takes_the_posterior_step_through_torch_compile_and_may_be_dropped_on_resume(tmp_path,
                                                                                                  monkeypatch):
-    # the compilation itself is tests/test_compile.py's; here a spy in its place shows what takes it
-    calls = []
+    # compiled for real (its floats are tests/test_compile.py's), with a log step's gradient diagnostics,
+    # which keep the graph for a backward per loss term; a spy around it shows what takes it
+    calls, real = [], dreamer.rssm.compiled
 
     def spy(fn, name):
-        return lambda *args: calls.append(name) or fn(*args)
+        step = real(fn, name)
+        return lambda *args: calls.append(name) or step(*args)
 
     monkeypatch.setattr(dreamer.rssm, "compiled", spy)
-    assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "compile=true") == 0
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="torch.compile of")  # it compiled, as one graph
+        assert _run(tmp_path, "task=cartpole_swingup", "steps=80", "compile=true") == 0
     assert set(calls) == {"RSSM.posterior_step"}
     calls.clear()
     assert _run(tmp_path, "task=cartpole_swingup", "steps=160") == 0  # a process setting, not the run's
