@@ -125,23 +125,23 @@ def test_the_compiled_scan_is_equivariant(compiled_rssm):
                 assert _relative(moved.std, act(rssm.rho_stoch, g, ref.std)) <= TOL
 
 
-def test_a_step_whose_compiling_fails_runs_eagerly_after_one_warning(monkeypatch):
+def test_a_step_whose_compiling_fails_runs_eagerly_after_one_warning():
     import torch._inductor.config
 
     torch._dynamo.reset()
-    monkeypatch.setattr(torch._inductor.config.cpp, "cxx", ("no-such-c++-compiler",))
     rssm, eager = _rssm(), _rssm()
     rssm.compile_posterior()
     inputs = _inputs(eager)
-    with pytest.warns(UserWarning, match=r"torch.compile of RSSM\.posterior_step failed") as caught:
-        outs, grads = _loops(rssm, *inputs)
-    assert len([w for w in caught if "torch.compile of" in str(w.message)]) == 1
-    outs_e, grads_e = _loops(eager, *inputs)
-    for a, b in zip(outs + grads, outs_e + grads_e):
-        assert torch.equal(a, b)  # the eager functions themselves
-    with warnings.catch_warnings():  # warned once: later sequences run eagerly without a word
-        warnings.filterwarnings("error", message="torch.compile of")
-        _loops(rssm, *inputs)
+    with torch._inductor.config.patch({"cpp.cxx": ("no-such-c++-compiler",)}):
+        with pytest.warns(UserWarning, match=r"torch.compile of RSSM\.posterior_step failed") as caught:
+            outs, grads = _loops(rssm, *inputs)
+        assert len([w for w in caught if "torch.compile of" in str(w.message)]) == 1
+        outs_e, grads_e = _loops(eager, *inputs)
+        for a, b in zip(outs + grads, outs_e + grads_e):
+            assert torch.equal(a, b)  # the eager functions themselves
+        with warnings.catch_warnings():  # warned once: later sequences run eagerly without a word
+            warnings.filterwarnings("error", message="torch.compile of")
+            _loops(rssm, *inputs)
     torch._dynamo.reset()
 
 
