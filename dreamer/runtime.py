@@ -89,8 +89,9 @@ def compiled(fn, name: str):
         try:
             return current(*args)
         except (torch._dynamo.exc.BackendCompilerFailed, torch._dynamo.exc.Unsupported) as e:
-            warnings.warn(f"torch.compile of {name} failed ({str(e).splitlines()[0]}); it runs eagerly",
-                          stacklevel=2)
+            lines = [line for line in str(e).splitlines() if line.strip() and not line.endswith("raised:")]
+            warnings.warn(f"torch.compile of {name} failed ({lines[0] if lines else type(e).__name__}); "
+                          "it runs eagerly", stacklevel=2)
             current = fn
             return fn(*args)
 
