@@ -156,9 +156,11 @@ def regular_fields(size: int, group: Group, multiple: int = 1) -> int:
 # table2_backprop: table 2 with the backprop actor gradient (the 2023 DreamerV3's and the paper code's),
 #   the learning A/B's choice (results/ablation-cartpole_swingup), and imagination from the last 16
 #   steps of each window, which learned as well at 0.4x the wall clock (results/imag_last-cartpole_swingup).
-# critic_fast_entropy: that with the references' critic (online targets, slowreg towards a 0.02-rate
-#   EMA copy, repval) learning 8x table 2's rate, and 10x its entropy scale, whose 100k pair passed
-#   the 2023 DreamerV3's 217 (results/critic_fast_entropy-cartpole_swingup); dreamer.train's default.
+# critic_fast: that with the references' critic (online targets, slowreg towards a 0.02-rate EMA copy,
+#   repval) learning 8x table 2's rate; its 100k pair passed critic_fast_entropy's by more than 10
+#   (results/critic_only-cartpole_swingup); dreamer.train's default.
+# critic_fast_entropy: that with 10x table 2's entropy scale, whose 100k pair first passed the 2023
+#   DreamerV3's 217 (results/critic_fast_entropy-cartpole_swingup).
 # paper_code: aagha6/EquiDreamer's dmc_vision_equidreamer preset (2023 DreamerV3 settings, 2-layer
 #   MLPs everywhere, horizon 333 → γ = 1 − 1/333).
 # dreamerv3_2024: the 2024 release's critic (online targets, slowreg, repval) and REINFORCE actor;
@@ -166,11 +168,13 @@ def regular_fields(size: int, group: Group, multiple: int = 1) -> int:
 _DREAMERV3 = dict(gru_norm=True, gru_update_bias=-1.0, lam=0.95, gamma=0.997, slow_critic=0.98,
                   critic_target="online", slowreg=1.0, ac_eps=1e-5)
 _TABLE2_BACKPROP = dict(actor_grad="backprop", imag_last=16)
+_CRITIC_FAST = dict(_TABLE2_BACKPROP, critic_target="online", slowreg=1.0, repval=0.3, slow_critic=0.98,
+                    critic_lr=2.4e-4)
 RECIPES: dict[str, dict] = {
     "paper_table2": {},
     "table2_backprop": _TABLE2_BACKPROP,
-    "critic_fast_entropy": dict(_TABLE2_BACKPROP, critic_target="online", slowreg=1.0, repval=0.3,
-                                slow_critic=0.98, critic_lr=2.4e-4, entropy=3e-3),
+    "critic_fast": _CRITIC_FAST,
+    "critic_fast_entropy": dict(_CRITIC_FAST, entropy=3e-3),
     "paper_code": dict(_DREAMERV3, head_layers=2, model_lr=1e-4, actor_grad="backprop"),
     "dreamerv3_2024": dict(_DREAMERV3, repval=0.3, model_lr=4e-5, actor_lr=4e-5, critic_lr=4e-5),
 }
@@ -271,7 +275,7 @@ class TrainConfig:
     compile: bool = False
     progress: bool = True
     # the model settings start from this recipe (RECIPES); model.* keys then override them
-    recipe: str = "critic_fast_entropy"
+    recipe: str = "critic_fast"
     # gradient norm of each world-model loss term on the RSSM, at every log_every (5 extra backwards)
     diagnose: bool = True
     # an update whose loss or gradient is NaN or infinite is skipped (weights untouched) and counted;

@@ -94,12 +94,12 @@ def test_every_arm_is_a_training_command_whose_overrides_take_effect():
 
 def test_dreamer_trains_at_the_arm_the_ab_chose():
     """The A/B's rule chose ``backprop`` (results/ablation-cartpole_swingup/ablation.md), the pair
-    after it imagination from the last 16 steps (results/imag_last-cartpole_swingup) and the pair after
-    that ``backprop_critic_fast_entropy`` (results/critic_fast_entropy-cartpole_swingup): the settings of
+    after it imagination from the last 16 steps (results/imag_last-cartpole_swingup) and the recipe-parts
+    pair after those ``backprop_critic_fast`` (results/critic_only-cartpole_swingup): the settings of
     ``dreamer.train`` at its defaults are those of that arm, table 2 with its overrides, and the 16 steps."""
     from dreamer import train
 
-    chosen = train.parse([f"recipe={ablate.BASE}", *ablate.ARMS["backprop_critic_fast_entropy"],
+    chosen = train.parse([f"recipe={ablate.BASE}", *ablate.ARMS["backprop_critic_fast"],
                           "model.imag_last=16", "task=cartpole_swingup"])
     default = train.parse(["task=cartpole_swingup"])
     assert default.model == chosen.model and default.encoder == chosen.encoder

@@ -290,13 +290,16 @@ def test_recipes_are_valid_settings():
     assert RECIPES["paper_table2"] == {}
     assert recipe("paper_table2") == ModelConfig()
     assert recipe("table2_backprop") == ModelConfig(actor_grad="backprop", imag_last=16)
-    assert recipe("critic_fast_entropy") == recipe("table2_backprop").replace(
-        critic_target="online", slowreg=1.0, repval=0.3, slow_critic=0.98, critic_lr=2.4e-4, entropy=3e-3)
+    assert recipe("critic_fast") == recipe("table2_backprop").replace(
+        critic_target="online", slowreg=1.0, repval=0.3, slow_critic=0.98, critic_lr=2.4e-4)
+    assert recipe("critic_fast").entropy == 3e-4  # table 2's
+    assert recipe("critic_fast_entropy") == recipe("critic_fast").replace(entropy=3e-3)
     code = recipe("paper_code")
     assert ((code.model_lr, code.lam, code.actor_grad, code.critic_target)
             == (1e-4, 0.95, "backprop", "online"))
     assert recipe("dreamerv3_2024").repval == 0.3
-    valid = "valid: paper_table2, table2_backprop, critic_fast_entropy, paper_code, dreamerv3_2024"
+    valid = ("valid: paper_table2, table2_backprop, critic_fast, critic_fast_entropy, paper_code, "
+             "dreamerv3_2024")
     with pytest.raises(ValueError, match=valid):
         recipe("dreamerv4")
     with pytest.raises(ValueError, match="actor_grad must be one of reinforce, backprop"):

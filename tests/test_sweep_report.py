@@ -153,7 +153,7 @@ def test_a_run_is_at_the_recipe_its_model_settings_match_whatever_recipe_it_name
     assert runs[2]["changed_settings"] == {"recipe": "paper_table2", "train_ratio": 64.0, "model.horizon": 10}
     assert runs[3]["changed_settings"]["recipe"] == "renamed_since"  # unknown here: against the default
     assert runs[3]["changed_settings"]["model.horizon"] == 10
-    assert "model.entropy" in runs[3]["changed_settings"]
+    assert "model.critic_lr" in runs[3]["changed_settings"]
     assert [runs[s]["arm"] for s in range(3)] == ["equidreamer"] * 2 + ["equidreamer model.horizon=10 "
                                                                        "recipe=paper_table2"]
 
