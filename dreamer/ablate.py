@@ -34,7 +34,7 @@ from . import report
 from .config import AblateConfig
 from .launch import listed, run_all, train_args
 from .provenance import code_version, machine
-from .runs import read_run
+from .runs import TRAIN_WINDOW, read_run, train_return
 
 # The arms of the learning A/B, as changes to the paper's table 2 ("defaults": the defaults it began from).
 ARMS: dict[str, list[str]] = {
@@ -74,7 +74,6 @@ ARMS: dict[str, list[str]] = {
     "dreamerv3_2024": ["recipe=dreamerv3_2024"],
 }
 BASE = "paper_table2"  # the recipe every arm changes
-LAST = 10_000  # env steps over which the training-episode return is averaged
 # The rule that decides the A/B, fixed before its last arms ran (results/README.md): no seed of the
 # new default may fall below FLOOR, and arms within TIE of it are indistinguishable at a few seeds.
 FLOOR, TIE = 100.0, 10.0
@@ -108,12 +107,12 @@ def outcome(folder: Path) -> dict | None:
     reached = max((r["env_steps"] for r in rows), default=0)
     evals = [r for r in rows if "eval_return" in r]
     episodes = [(r["env_steps"], r["train_return"]) for r in rows if "train_return" in r]
-    train = [ret for steps, ret in episodes if steps > reached - LAST]
     learning = [ret for steps, ret in episodes if steps > config.get("prefill", 0)]
     return {"env_steps": reached, "eval_return": evals[-1]["eval_return"] if evals else None,
             "eval_at": evals[-1]["env_steps"] if evals else None,
-            "train_return_last_10k": sum(train) / len(train) if train else None,
-            "episodes_last_10k": len(train), "train_return_mean": _mean(learning),
+            "train_return_last_10k": train_return(rows, reached),
+            "episodes_last_10k": sum(reached - TRAIN_WINDOW < steps <= reached for steps, _ in episodes),
+            "train_return_mean": _mean(learning),
             "code": sorted({s.get("code") or "?" for s in sittings}),
             "machine": sorted({s["machine"] for s in sittings}),
             "started": sittings[0]["started"] if sittings else None, "config": config, "rows": rows}
@@ -162,9 +161,9 @@ def _rule_lines(rule: dict) -> list[str]:
     means, waiting = rule["means"], ", ".join(rule["waiting"])
     ties = ", ".join(f"`{a}` {means[a]:.1f}" for a in rule["indistinguishable"]) or "none"
     lines = ["", f"The rule that ends the A/B: once every arm has every seed at its planned env steps, the "
-                 f"new default is the arm with the highest seed-mean training return over the last {LAST} "
-                 f"env steps among the arms with no seed below {FLOOR:g}, if it beats `defaults`; arms "
-                 f"within {TIE:g} of it are indistinguishable at these seeds.", ""]
+                 f"new default is the arm with the highest seed-mean training return over the last "
+                 f"{TRAIN_WINDOW} env steps among the arms with no seed below {FLOOR:g}, if it beats "
+                 f"`defaults`; arms within {TIE:g} of it are indistinguishable at these seeds.", ""]
     if rule["decided"] and rule["default"] == "defaults":
         lines.append("**Decided: `defaults`** — no eligible arm beats it; the default stays.")
     elif rule["decided"]:
@@ -208,8 +207,9 @@ def tabulate(options: dict) -> tuple[dict, dict]:
         f"{any_run['steps']} env steps planned, precision {any_run['precision']}, action repeat "
         f"{any_run['action_repeat']}, {any_run['eval_episodes']} evaluation episodes every "
         f"{any_run['eval_every']} "
-        f"env steps. Eval: the policy's mode at the last evaluation; train: the mean return of the training "
-        f"episodes (exploring policy) over the last {LAST} env steps reached, as DreamerV3 reports, and "
+        f"env steps. Eval: the policy's mode at the last evaluation; train: the mean return of the "
+        f"training episodes (exploring policy) over the last {TRAIN_WINDOW} env steps reached, as DreamerV3 "
+        f"reports, and "
         f"over every episode after the prefill (the area under the learning curve, up to the steps "
         f"reached).",
         "",

@@ -9,8 +9,9 @@ Reads ``<logdir>/metrics.jsonl`` and writes, under ``out``:
   policy's entropy, the return range S, the mean imagined λ-return) at each logging interval;
 - ``config.json``: the run's settings, as the run directory has them (what ``python -m dreamer.ablate
   reports=…`` needs to tabulate a run from its report alone);
-- ``summary.json``: task, agent, train ratio, steps reached, the evaluation returns, training time
-  per 10k env steps between consecutive evaluations, the date and machine, and the run's sittings
+- ``summary.json``: task, agent, train ratio, steps reached, the evaluation returns, the mean
+  training-episode return over each 10k env steps, training time per 10k env steps between
+  consecutive evaluations, the date and machine, and the run's sittings
   (each start or resume: time, env steps, code commit, machine — from ``sittings.jsonl``);
 - ``curve.png``: evaluation (and training-episode) return against env steps, and below it the
   actor's diagnostics (entropy, return range S, imagined return) — needs matplotlib
@@ -29,7 +30,7 @@ from cli import UserError
 
 from .config import ReportConfig
 from .provenance import machine
-from .runs import REPORT_CSVS, column, read_metrics, read_sittings
+from .runs import REPORT_CSVS, TRAIN_WINDOW, column, read_metrics, read_sittings, train_return
 
 
 def summarise(config: dict, rows: list[dict]) -> dict:
@@ -42,11 +43,17 @@ def summarise(config: dict, rows: list[dict]) -> dict:
     for a, b in zip(marks, marks[1:]):
         per_10k[f"{a['env_steps']}-{b['env_steps']}"] = round(
             (b["wall_s"] - a["wall_s"]) / (b["env_steps"] - a["env_steps"]) * 10_000, 1)
+    # the training-episode return as DreamerV3 reports it, over each 10k env steps
+    episodes = [{"env_steps": r["env_steps"], column("train/return"): r["train/return"]}
+                for r in rows if "train/return" in r]
+    train = {f"{end - TRAIN_WINDOW}-{end}": train_return(episodes, end)
+             for end in range(TRAIN_WINDOW, last + 1, TRAIN_WINDOW)}
     return {
         "task": config["task"], "agent": config["agent"], "seed": config["seed"],
         "train_ratio": config["train_ratio"], "action_repeat": config["action_repeat"],
         "env_steps_reached": last, "env_steps_planned": config["steps"],
         "eval_return": {str(r["env_steps"]): round(r["eval/return"], 1) for r in evals},
+        "train_return_per_10k_env_steps": {k: None if v is None else round(v, 1) for k, v in train.items()},
         "training_s_per_10k_env_steps": per_10k,
         "training_time_s": round(timed[-1]["wall_s"], 1) if timed else None,
         "date": datetime.date.today().isoformat(), "machine": machine(),

@@ -10,6 +10,8 @@ from cli import UserError
 
 from .storage import read_jsonl
 
+# env steps of training episodes one return figure averages, as DreamerV3 reports its training episodes
+TRAIN_WINDOW = 10_000
 
 def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
     path, config = logdir / "metrics.jsonl", logdir / "config.json"
@@ -34,6 +36,14 @@ def column(key: str) -> str:
 
 
 REPORT_CSVS = ("eval", "train", "updates")
+
+
+def train_return(rows: list[dict], end: int, width: int = TRAIN_WINDOW) -> float | None:
+    """The mean return of the training episodes that ended in (end − width, end] env steps; rows keyed
+    by :func:`column` names. None where no episode ended there."""
+    key = column("train/return")
+    returns = [r[key] for r in rows if key in r and end - width < r["env_steps"] <= end]
+    return sum(returns) / len(returns) if returns else None
 
 
 def read_run(folder: Path) -> tuple[dict, list[dict], list[dict]]:

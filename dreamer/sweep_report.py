@@ -39,11 +39,10 @@ from cli import UserError
 
 from .config import AGENTS, RECIPES, TrainConfig, matching_recipe
 from .launch import listed
-from .runs import column, read_run
+from .runs import column, read_run, train_return
 
 BUDGETS = (50_000, 100_000)
 WINDOW = 10           # evaluations in the rolling mean of a curve (fig. 4)
-TRAIN_WINDOW = 10_000  # env steps of training episodes before a budget
 REFERENCES = Path(__file__).resolve().parents[1] / "results" / "reference_scores.csv"
 HERO = "equidreamer"
 # settings that decide how long, where and how visibly a run goes, not what it learns
@@ -102,7 +101,7 @@ def load(sweeps: list[Path], tasks: list[str] | None = None, agents: list[str] |
 
 
 _DEFAULT = object()  # a setting a run left at its default
-EVAL, TRAIN = column("eval/return"), column("train/return")  # the rows' keys (dreamer.runs.read_run)
+EVAL = column("eval/return")  # the rows' key (dreamer.runs.read_run)
 
 
 def _reached(run: dict) -> int:
@@ -171,8 +170,7 @@ def at_budget(run: dict, budget: int) -> tuple[float | None, float | None]:
     if reached < budget:
         return None, None
     at = values[steps <= budget]
-    train = [r[TRAIN] for r in run["rows"] if TRAIN in r and budget - TRAIN_WINDOW < r["env_steps"] <= budget]
-    return (float(at[-1]) if len(at) else None), (float(np.mean(train)) if train else None)
+    return (float(at[-1]) if len(at) else None), train_return(run["rows"], budget)
 
 
 def references() -> dict[tuple[str, int], list[dict]]:

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from dreamer import ModelConfig, ablate
+from dreamer import ModelConfig, ablate, report
 from dreamer.config import RECIPES
 
 from test_train import TINY
@@ -120,6 +120,10 @@ def test_a_runs_figures_on_hand_made_metrics(tmp_path):
     assert got["env_steps"] == 20000 and got["eval_return"] == 7.0 and got["eval_at"] == 15000
     assert got["train_return_last_10k"] == (20 + 30 + 40) / 3 and got["episodes_last_10k"] == 3
     assert got["train_return_mean"] == (10 + 20 + 30 + 40) / 4
+    # the run's report gives the same returns per 10k env steps, each window (a, b] its own
+    summary = report.summarise({"task": "cartpole_swingup", "agent": "equidreamer", "seed": 0,
+                                "train_ratio": 64, "action_repeat": 2, "steps": 20000}, rows)
+    assert summary["train_return_per_10k_env_steps"] == {"0-10000": (5 + 10) / 2, "10000-20000": 30.0}
 
 
 def _runs(returns: dict, steps=None) -> dict:
