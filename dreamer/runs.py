@@ -13,6 +13,7 @@ from .storage import read_jsonl
 # env steps of training episodes one return figure averages, as DreamerV3 reports its training episodes
 TRAIN_WINDOW = 10_000
 
+
 def read_metrics(logdir: Path) -> tuple[dict, list[dict]]:
     path, config = logdir / "metrics.jsonl", logdir / "config.json"
     if not path.is_file() or not config.is_file():
