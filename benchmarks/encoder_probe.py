@@ -28,6 +28,7 @@ import torch
 import envs
 from dreamer.config import EncoderConfig
 from dreamer.encoder import build_encoder, imagenet_weights
+from dreamer.probe import ridge_r2
 from groups import D
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -78,26 +79,6 @@ def collect_upright(task: str, n: int, seed: int):
     return torch.from_numpy(np.stack(images)), np.array(targets)
 
 
-def ridge_r2(x_train, y_train, x_test, y_test) -> np.ndarray:
-    """R² per target of ridge regression; λ picked on the last fifth of the training frames."""
-    mu, sd = x_train.mean(0), x_train.std(0) + 1e-6
-    x_train, x_test = (x_train - mu) / sd, (x_test - mu) / sd
-    cut = int(0.8 * len(x_train))
-
-    def fit(x, y, lam):
-        xb = np.hstack([x, np.ones((len(x), 1))])
-        return np.linalg.solve(xb.T @ xb + lam * np.eye(xb.shape[1]), xb.T @ y)
-
-    def r2(w, x, y):
-        pred = np.hstack([x, np.ones((len(x), 1))]) @ w
-        return 1 - ((pred - y) ** 2).sum(0) / ((y - y.mean(0)) ** 2).sum(0)
-
-    lam = max([1e-1, 1e1, 1e3, 1e4],
-              key=lambda penalty: r2(fit(x_train[:cut], y_train[:cut], penalty),
-                                     x_train[cut:], y_train[cut:]).mean())
-    return r2(fit(x_train, y_train, lam), x_test, y_test)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -134,10 +115,10 @@ def main() -> int:
             lines[-1] += "---|" * len(names)
         for source, cfg in sources.items():
             enc = build_encoder(cfg, group, task)
-            r2 = list(ridge_r2(enc(train_x).numpy(), train_y, enc(test_x).numpy(), test_y))
+            r2 = list(ridge_r2(enc(train_x).numpy(), train_y, enc(test_x).numpy(), test_y)[0])
             if upright:
                 r2 += list(ridge_r2(enc(up_train[0]).numpy(), up_train[1],
-                                    enc(up_test[0]).numpy(), up_test[1]))
+                                    enc(up_test[0]).numpy(), up_test[1])[0])
             lines.append(f"| {source} | " + " | ".join(f"{v:.3f}" for v in r2) + " |")
             print(lines[-1], flush=True)
         lines.append("")

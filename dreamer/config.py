@@ -342,6 +342,7 @@ class EvaluateConfig:
     video: Optional[str] = None  # a GIF of the first episode at this path
     values: bool = False         # also compare the critic and reward head with what the episodes gave
     motion: bool = False         # also say how each joint moved (DMC tasks): range, time at a limit, turns
+    probe: bool = False          # also fit a linear probe from the world model's state to the physics (DMC)
     explore: bool = False        # act with sampled actions (the policy that trains) instead of its mode
     threads: Optional[int] = None  # CPU threads for torch; None: the run's own setting
 

@@ -1,7 +1,7 @@
 """Evaluation of a trained run:
 
     python -m dreamer.evaluate logdir=runs/cartpole_swingup-equidreamer-0 [episodes=5] [seed=…] [video=…]
-        [values=true] [motion=true] [explore=true] [threads=N]
+        [values=true] [motion=true] [probe=true] [explore=true] [threads=N]
 
 the trained agent of a run directory (or of a folder that :mod:`dreamer.export` wrote), E episodes
 with the policy's mode, returns printed as JSON; ``video=eval.gif`` also writes the first episode as
@@ -26,6 +26,14 @@ imagines the imagination horizon H under the episodes' policy (its mode, or samp
 ``explore``) and its reward head sums the rewards it predicts, against the rewards the episode then
 received, r_{t+1} + … + r_{t+H}. With accurate heads on the real states, an imagined sum far above
 the received one says the dynamics promise the policy what the environment does not give it.
+
+``probe=true`` (DMC tasks) asks what the world model's state knows of the physics: a ridge regression
+from the posterior state s_t = (h_t, mean of z_t) to the scene's variables at observation t (every
+joint's cos and sin or position, its velocity, reacher's target), fitted on the even-numbered
+episodes and scored on the odd-numbered ones (:mod:`dreamer.probe`), R² and root-mean-square error
+per variable; for the agents with a frozen encoder the same from its embedding e_t of observation t,
+the posterior's input. Velocities are in no single frame: the RSSM must have integrated them; what
+the embedding has and the state lacks, the RSSM has lost.
 """
 from __future__ import annotations
 
@@ -44,6 +52,7 @@ from cli import UserError
 
 from . import checkpoint
 from .config import EvaluateConfig
+from .probe import episode_probe
 from .rssm import State
 from .runs import encoder_sha
 from .runtime import configure, resolve_device
@@ -85,7 +94,7 @@ def calibration(values: list[np.ndarray], predicted_rewards: list[np.ndarray], r
 
 
 def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto", video: str | None = None,
-             values: bool = False, motion: bool = False, explore: bool = False,
+             values: bool = False, motion: bool = False, probe: bool = False, explore: bool = False,
              threads: int | None = None) -> dict:
     path = next((p for p in (Path(logdir) / checkpoint.CHECKPOINT, Path(logdir) / checkpoint.WEIGHTS)
                  if p.is_file()), None)
@@ -94,30 +103,41 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
                         f"{checkpoint.WEIGHTS} of dreamer.export); train first with python -m dreamer.train")
     ckpt = checkpoint.load(path)
     cfg = ckpt["config"]
-    if motion and envs.family(cfg.task) is not envs.dmc:
-        raise UserError(f"motion=true describes the joints of a DMC task ({', '.join(envs.dmc.TASKS)}), "
-                        f"not {cfg.task}")
+    for option, asked in (("motion", motion), ("probe", probe)):
+        if asked and envs.family(cfg.task) is not envs.dmc:
+            raise UserError(f"{option}=true describes the joints of a DMC task "
+                            f"({', '.join(envs.dmc.TASKS)}), not {cfg.task}")
+    if probe and episodes < 2:
+        raise UserError(f"probe=true fits on some episodes and scores on others: episodes must be 2 or "
+                        f"more, not {episodes}")
     configure(cfg.threads if threads is None else threads)
     session = Session(cfg, resolve_device(device), log=lambda m: print(m, file=sys.stderr))
     agent = session.agent
     agent.load_state_dict(ckpt["agent"])
     encoder = encoder_check(session, ckpt.get("encoder_sha") or encoder_sha(Path(logdir)))
     feats, rewards = [[] for _ in range(episodes)], [[] for _ in range(episodes)]  # s_t and r_{t+1}
-    physics = [[] for _ in range(episodes)]
+    scenes = [[] for _ in range(episodes)]  # the scene after each step: of observation t + 1
+    embeds = [[] for _ in range(episodes)]  # e_t, where the agent has a frozen encoder
 
-    def record(episode, state, reward, info):
-        if values:
+    def record(episode, x, state, reward, info):
+        if values or probe:
             feats[episode].append(state)
+        if values:
             rewards[episode].append(reward)
-        if motion:
-            physics[episode].append(info["physics_state"])
+        if motion or probe:
+            scenes[episode].append(info)
+        if probe and "embed" in x:
+            embeds[episode].append(x["embed"])
 
     try:
         torch.manual_seed(seed)  # the exploration noise, so that a rerun gives the same returns
         returns = session.evaluate(episodes, seed=seed, video=None if video is None else Path(video),
-                                   on_step=record if values or motion else None, explore=explore)
+                                   on_step=record if values or motion or probe else None, explore=explore)
         if motion:
-            moved = [session.env.unwrapped.motion(states) for states in physics]
+            moved = [session.env.unwrapped.motion([info["physics_state"] for info in episode])
+                     for episode in scenes]
+        if probe:
+            known = latent_probe(session.env.unwrapped, feats, scenes, embeds)
     finally:
         session.close()
     report = {"policy": "sampled" if explore else "mode", "returns": returns, "mean": float(np.mean(returns)),
@@ -128,9 +148,27 @@ def evaluate(logdir: str, episodes: int = 5, seed: int = 0, device: str = "auto"
         report["video"] = video
     if motion:
         report["motion"] = moved
+    if probe:
+        report["probe"] = known
     if values:
         report.update(head_calibration(agent, feats, rewards, cfg.model.gamma, seed, session.device))
         report["imagination"] = imagination_check(agent, feats, rewards, cfg.model.horizon, explore, seed)
+    return report
+
+
+def latent_probe(env, feats: list[list], scenes: list[list], embeds: list[list] | None = None) -> dict:
+    """:func:`episode_probe` from the posterior states s_t = (h_t, mean of z_t), and from the
+    embeddings e_t where given, to the scene at observation t, which is the one after step t − 1:
+    step 0, whose scene is the reset's, is left out."""
+    variables = [env.scene_variables(episode[:-1]) for episode in scenes]
+    posterior = [torch.cat([torch.cat([s.h, s.mean], -1) for s in episode[1:]]).double().cpu().numpy()
+                 for episode in feats]
+    report = {"posterior": {"features": "posterior state (h, mean of z)",
+                            **episode_probe(posterior, variables)}}
+    if embeds and all(embeds):
+        embedding = [np.asarray(episode[1:], np.float64) for episode in embeds]
+        report["embedding"] = {"features": "frozen encoder's embedding e (one frame)",
+                               **episode_probe(embedding, variables)}
     return report
 
 

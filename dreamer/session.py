@@ -87,9 +87,10 @@ class Session:
                  explore: bool = False) -> list[float]:
         """Returns of ``episodes`` episodes with the policy's mode (no exploration noise; ``explore``:
         sampled actions, as in training), episode e from ``seed + e``; with ``video``, the first
-        episode's observations are written there as a GIF. ``on_step(episode, state, reward, info)``,
-        if given, sees each posterior state s_t, the reward r_{t+1} its action earned and the step's
-        info. The environment is left mid-episode: reset it after."""
+        episode's observations are written there as a GIF. ``on_step(episode, x, state, reward,
+        info)``, if given, sees what the policy saw of each observation t (:meth:`observe`), the
+        posterior state s_t, the reward r_{t+1} its action earned and the step's info. The
+        environment is left mid-episode: reset it after."""
         self.agent.eval()
         actor, returns, frames = Policy(self), [], []
         for episode in range(episodes):
@@ -99,10 +100,11 @@ class Session:
             while not done:
                 if video is not None and episode == 0:
                     frames.append(self.layout.pixels(obs["image"]))
-                action = actor(self.observe(obs), first, explore=explore)
+                x = self.observe(obs)
+                action = actor(x, first, explore=explore)
                 obs, reward, terminated, truncated, info = self.env.step(action)
                 if on_step is not None:
-                    on_step(episode, actor.state, float(reward), info)
+                    on_step(episode, x, actor.state, float(reward), info)
                 total, first, done = total + reward, False, terminated or truncated
             returns.append(total)
         if video is not None:

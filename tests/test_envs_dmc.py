@@ -388,3 +388,25 @@ def test_motion_counts_turns_time_at_a_limit_and_speed():
     assert "turns" not in slider and "at_limit" not in hinge  # the hinge is unlimited
     assert hinge["turns"] == pytest.approx(2.25) and hinge["turns_total"] == pytest.approx(2.75)
     env.close()
+
+
+def test_scene_variables_are_smooth_per_joint_and_carry_reacher_target():
+    """Hand-made states: a hinge gives cos, sin and velocity (two full turns apart, the same cos and
+    sin), a slide position and velocity; reacher adds its target's x and y, which are not in qpos."""
+    env = envs.make("cartpole_swingup").unwrapped
+    scenes = [{"physics_state": np.array([0.5, 0.3, -1.0, 2.0])},
+              {"physics_state": np.array([0.7, 0.3 + 4 * np.pi, 1.0, -2.0])}]
+    variables = env.scene_variables(scenes)
+    env.close()
+    assert list(variables) == ["slider position", "slider velocity", "hinge_1 cos", "hinge_1 sin",
+                               "hinge_1 velocity"]
+    np.testing.assert_allclose(variables["hinge_1 cos"], np.cos([0.3, 0.3]), rtol=1e-12)
+    np.testing.assert_allclose(variables["hinge_1 sin"], np.sin([0.3, 0.3]), rtol=1e-12)
+    assert list(variables["slider position"]) == [0.5, 0.7] and list(variables["slider velocity"]) == [-1, 1]
+    assert list(variables["hinge_1 velocity"]) == [2, -2]
+    reacher = envs.make("reacher_easy").unwrapped
+    scene = reacher.get_state()
+    variables = reacher.scene_variables([scene])
+    reacher.close()
+    assert [v[0] for k, v in variables.items() if k.startswith("target")] == list(scene["target_position"])
+    assert sum(k.endswith(" cos") for k in variables) == 2  # shoulder and wrist

@@ -74,6 +74,8 @@ def test_manipulation_task_trains_on_depth_and_gripper_pose(tmp_path, agent, cap
     # motion=true describes MuJoCo joints: refused in one line before anything is built
     assert evaluate.main([f"logdir={tmp_path / 'run'}", "motion=true"]) == 2
     assert "motion=true describes the joints of a DMC task (acrobot_swingup" in capsys.readouterr().err
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "probe=true"]) == 2
+    assert "probe=true describes the joints of a DMC task (acrobot_swingup" in capsys.readouterr().err
 
 
 def test_prefill_episodes_acted_by_the_scripted_expert(tmp_path):
@@ -173,6 +175,20 @@ def test_eval_videos_and_report(tmp_path, capsys):
     for m in moved:
         assert 0 <= m["slider"]["at_limit"] <= 1 and m["slider"]["min"] <= m["slider"]["max"]
         assert m["hinge_1"]["turns_total"] >= abs(m["hinge_1"]["turns"])
+
+    # what the world model's state knows of the physics (probe=true): fitted on episode 0, scored on 1,
+    # each without its first state (the reset's scene is not recorded)
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "episodes=2", "probe=true"]) == 0
+    probed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["probe"]
+    assert set(probed) == {"posterior", "embedding"}  # EquiDreamer's posterior and its frozen encoder's e_t
+    for features in probed.values():
+        assert features["fit_steps"] == features["test_steps"] == 250 - 1
+        assert set(features["r2"]) == set(features["rmse"]) == {
+            "slider position", "slider velocity", "hinge_1 cos", "hinge_1 sin", "hinge_1 velocity"}
+        assert all(v <= 1 for v in features["r2"].values()) and all(v >= 0 for v in features["rmse"].values())
+    assert evaluate.main([f"logdir={tmp_path / 'run'}", "episodes=1", "probe=true"]) == 2
+    assert "probe=true fits on some episodes and scores on others: episodes must be 2" in \
+        capsys.readouterr().err
 
     # the sampling policy (explore=true) is another policy than the mode, and seeded: a rerun repeats it
     def returns(*extra):
@@ -365,6 +381,50 @@ def test_value_calibration_against_known_returns():
     assert shifted["mean_abs_error"] == pytest.approx(1.0) and shifted["correlation"] == pytest.approx(1.0)
     rewards_out = evaluate.calibration([G], [r_hat], [reward_trace], gamma)["reward"]
     assert rewards_out["steps"] == L - 1 and rewards_out["mean_abs_error"] == 0.0
+
+
+def test_ridge_probe_on_known_relations(monkeypatch):
+    """An exact linear relation scores R² = 1 and no error; a target that the features do not
+    predict scores R² ≈ 0 with its own spread as the error, however far from 0 its mean, even at
+    the largest λ: the intercept is fitted, not shrunk with the weights."""
+    from dreamer import probe
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(600, 20))
+    y = x @ rng.normal(size=20)
+    r2, rmse = probe.ridge_r2(x[:400], y[:400, None], x[400:], y[400:, None])
+    assert r2[0] == pytest.approx(1.0, abs=1e-5) and rmse[0] < 1e-2 * y.std()
+    monkeypatch.setattr(probe, "PENALTIES", (1e4,))
+    noise = rng.normal(size=600)
+    r2, rmse = probe.ridge_r2(x[:400], 100.0 + noise[:400, None], x[400:], 100.0 + noise[400:, None])
+    assert -0.05 < r2[0] < 0.01 and rmse[0] == pytest.approx(noise[400:].std(), rel=0.05)
+
+
+def test_latent_probe_pairs_each_state_with_its_own_observation():
+    """s_t is the posterior after observation t, whose scene is the info of step t − 1: states that
+    hold exactly their observation's (i.i.d. random) scene variables are probed to R² = 1, which a
+    pairing one step off would bring to ≈ 0; fitted on episode 0 and 2, scored on 1."""
+    import envs
+    from dreamer.rssm import State
+
+    env = envs.make("cartpole_swingup").unwrapped
+    rng = np.random.default_rng(0)
+    steps, feats, scenes = 300, [], []
+    for _ in range(3):
+        observed = [{"physics_state": rng.normal(size=4)} for _ in range(steps + 1)]  # observation 0…T
+        variables = env.scene_variables(observed)
+        exact = torch.tensor(np.stack(list(variables.values()), -1))
+        feats.append([State(exact[t:t + 1], torch.zeros(1, 2), torch.zeros(1, 2), torch.ones(1, 2))
+                      for t in range(steps)])
+        scenes.append(observed[1:])  # step t's info: the scene of observation t + 1
+    out = evaluate.latent_probe(env, feats, scenes)
+    env.close()
+    assert set(out) == {"posterior"}  # no embeddings given
+    out = out["posterior"]
+    assert set(out["r2"]) == {"slider position", "slider velocity", "hinge_1 cos", "hinge_1 sin",
+                              "hinge_1 velocity"}
+    assert out["fit_steps"] == 2 * (steps - 1) and out["test_steps"] == steps - 1
+    assert min(out["r2"].values()) > 1 - 1e-6
 
 
 def test_one_environment_per_run(tmp_path, monkeypatch):

@@ -123,6 +123,18 @@ class DMCEnv(gym.Env):
         self.physics.forward()
         return self.get_state()
 
+    def _joints(self, states: list[np.ndarray]):
+        """Per hinge and slide joint of an episode's ``info["physics_state"]``s: its index, name,
+        whether a hinge, and its positions and velocities over the steps."""
+        model = self.physics.model
+        states = np.asarray(states, np.float64)
+        qpos, qvel = states[:, :model.nq], states[:, model.nq:model.nq + model.nv]
+        for j in range(model.njnt):
+            kind = int(model.jnt_type[j])
+            if kind in (HINGE, SLIDE):
+                yield (j, model.joint(j).name or f"joint{j}", kind == HINGE,
+                       qpos[:, model.jnt_qposadr[j]], qvel[:, model.jnt_dofadr[j]])
+
     def motion(self, states: list[np.ndarray], limit_margin: float = 0.02) -> dict[str, dict]:
         """How the joints moved over one episode's ``info["physics_state"]``s, per hinge and slide
         joint: its position range, the share of steps at a limit (within ``limit_margin`` of the range
@@ -130,25 +142,36 @@ class DMCEnv(gym.Env):
         and total turns. What a return alone cannot say, e.g. a cartpole policy that spins the pole
         with the cart pushed against an end of the rail."""
         model = self.physics.model
-        states = np.asarray(states, np.float64)
-        qpos, qvel = states[:, :model.nq], states[:, model.nq:model.nq + model.nv]
         joints = {}
-        for j in range(model.njnt):
-            kind = int(model.jnt_type[j])
-            if kind not in (HINGE, SLIDE):
-                continue
-            q, v = qpos[:, model.jnt_qposadr[j]], qvel[:, model.jnt_dofadr[j]]
-            stats = {"type": "hinge" if kind == HINGE else "slide", "min": float(q.min()),
+        for j, name, hinge, q, v in self._joints(states):
+            stats = {"type": "hinge" if hinge else "slide", "min": float(q.min()),
                      "max": float(q.max()), "mean_abs_velocity": float(np.abs(v).mean())}
             if model.jnt_limited[j]:
                 low, high = model.jnt_range[j]
                 margin = limit_margin * (high - low)
                 stats["at_limit"] = float(((q <= low + margin) | (q >= high - margin)).mean())
-            if kind == HINGE:  # MuJoCo does not wrap hinge angles, so turns are differences of qpos
+            if hinge:  # MuJoCo does not wrap hinge angles, so turns are differences of qpos
                 stats["turns"] = float((q[-1] - q[0]) / (2 * np.pi))
                 stats["turns_total"] = float(np.abs(np.diff(q)).sum() / (2 * np.pi))
-            joints[model.joint(j).name or f"joint{j}"] = stats
+            joints[name] = stats
         return joints
+
+    def scene_variables(self, scenes: list[dict]) -> dict[str, np.ndarray]:
+        """An episode's scene states (``get_state()``'s, or the steps' infos) as smooth physical
+        variables, per hinge (cos and sin of its angle, its angular velocity) and slide (position,
+        velocity), and the target's x and y where the task has one (reacher): what a probe of the
+        agent's state regresses on, where a raw hinge angle would jump at every turn."""
+        variables = {}
+        for _, name, hinge, q, v in self._joints([scene["physics_state"] for scene in scenes]):
+            if hinge:
+                variables[f"{name} cos"], variables[f"{name} sin"] = np.cos(q), np.sin(q)
+            else:
+                variables[f"{name} position"] = q
+            variables[f"{name} velocity"] = v
+        if "target_position" in scenes[0]:
+            target = np.array([scene["target_position"] for scene in scenes], np.float64)
+            variables["target x"], variables["target y"] = target[:, 0], target[:, 1]
+        return variables
 
     def rollout(self, state: dict[str, np.ndarray], actions: np.ndarray) -> tuple[list[dict], np.ndarray]:
         """From ``state``, one action per *env* step (no repeat, no rendering): the states after each
