@@ -100,6 +100,8 @@ CASES = [
     ("evaluate zero threads", evaluate, ["logdir={run}", "threads=0"], "threads must be >= 1, got 0", None),
     ("evaluate bad values flag", evaluate, ["logdir={run}", "values=maybe"],
      "values must be true or false", None),
+    ("evaluate probe of one episode", evaluate, ["logdir={run}", "episodes=1", "probe=true"],
+     "probe=true fits on some episodes and scores on others: episodes must be 2 or more, not 1", None),
     ("evaluate unknown key", evaluate, ["logdir={run}", "episode=3"],
      "unknown key 'episode'; valid keys: logdir", None),
     ("report not a run", report, ["logdir={root}", "out={root}/out"], "is not a run directory", None),
