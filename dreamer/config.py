@@ -187,10 +187,16 @@ def recipe(name: str) -> ModelConfig:
     return ModelConfig().replace(**RECIPES[name])
 
 
+def run_model(model: dict) -> dict:
+    """A run's model settings as its config.json keeps them, with those it does not name (added since)
+    at their field defaults: a new setting's default is the behaviour from before it."""
+    return dataclasses.asdict(ModelConfig()) | model
+
+
 def matching_recipe(model: dict) -> str | None:
-    """The recipe whose model settings a run's model settings (as its config.json keeps them) are, if
-    one is: a run that set a recipe's values one by one ran that recipe. Settings the run's config
-    does not name (added since) are not compared."""
+    """The recipe whose model settings a run's model settings (:func:`run_model`) are, if one is: a run
+    that set a recipe's values one by one ran that recipe."""
+    model = run_model(model)
     for name in RECIPES:
         settings = dataclasses.asdict(recipe(name))
         if all(settings.get(k, v) == v for k, v in model.items()):

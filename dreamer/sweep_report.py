@@ -15,7 +15,9 @@ Writes under ``out``:
   training-episode return (episodes in the 10k env steps before it, as DreamerV3 reports), mean ± std
   over the seeds that reached it and their number (a cell of fewer seeds says so), with
   the references beside them (``results/reference_scores.csv``: both DreamerV3 releases, training
-  episodes; DrQ-v2, evaluation);
+  episodes; DrQ-v2, evaluation), and below it the seed spread: per task and budget the pooled
+  standard deviation of the training-episode returns within agents and the least difference two
+  agents of 2 seeds need to differ at the 5 % level (:func:`seed_spread`);
 - ``aggregates.md`` / ``aggregates.csv``: rliable's IQM, mean and optimality gap of the normalised
   evaluation scores (return / the family's ``MAX_RETURN``) at the last budget every compared run
   reached, with 95 % stratified-bootstrap intervals, and the probability that EquiDreamer improves on
@@ -37,7 +39,7 @@ import numpy as np
 import envs
 from cli import UserError
 
-from .config import AGENTS, RECIPES, TrainConfig, matching_recipe
+from .config import AGENTS, RECIPES, TrainConfig, matching_recipe, run_model
 from .launch import listed
 from .runs import column, read_run, train_return
 
@@ -182,10 +184,15 @@ def references() -> dict[tuple[str, int], list[dict]]:
     return out
 
 
+def _budgets(runs: list[dict]) -> list[int]:
+    """The budgets of the table: those of BUDGETS some run reached, and where the shortest run ends."""
+    reached = [_reached(run) for run in runs]
+    return sorted({*(b for b in BUDGETS if b <= max(reached)), min(reached)})
+
+
 def table(runs: list[dict]) -> tuple[list[str], list[list]]:
     """Markdown lines and CSV rows of the per-task table (see the module docstring)."""
-    reached = [_reached(run) for run in runs]
-    budgets = sorted({*(b for b in BUDGETS if b <= max(reached)), min(reached)})
+    budgets = _budgets(runs)
     refs, lines, rows = references(), [], []
     lines += ["| task | env steps | agent | seeds | eval return | train return (last 10k) |",
               "|---|---|---|---|---|---|"]
@@ -206,6 +213,36 @@ def table(runs: list[dict]) -> tuple[list[str], list[list]]:
                 rows.append([task, budget, f"{ref['method']} (reference)", ref["seeds"],
                              cell if kind == "eval" else "", cell if kind == "train" else ""])
     return lines, rows
+
+
+def seed_spread(runs: list[dict]) -> list[str]:
+    """Per task and budget, how large a difference of training-episode returns the seeds resolve: the
+    pooled standard deviation s within agents (those with ≥ 2 seeds there, equal spreads assumed)
+    and the least significant difference t₀.₉₇₅(df) · s · √(1/n₁ + 1/n₂) of a two-sided 5 % t test
+    between two agents of n₁ = n₂ = 2 seeds (Fisher's LSD)."""
+    from scipy import stats
+
+    budgets = _budgets(runs)
+    groups, lines = _groups(runs), []
+    for task in sorted({r["task"] for r in runs}):
+        for budget in budgets:
+            spreads = []
+            for (t, _), group in groups.items():
+                values = [v for v in (at_budget(r, budget)[1] for r in group) if v is not None]
+                if t == task and len(values) > 1:
+                    spreads.append((len(values) - 1, np.var(values, ddof=1)))
+            if not spreads:
+                continue
+            df = sum(d for d, _ in spreads)
+            pooled = np.sqrt(sum(d * var for d, var in spreads) / df)
+            lsd = stats.t.ppf(0.975, df) * pooled * np.sqrt(1 / 2 + 1 / 2)
+            lines.append(f"- {task}, {budget // 1000}k: pooled seed std {pooled:.1f} over {len(spreads)} "
+                         f"agent(s) (df {df}); two agents of 2 seeds each differ at the 5 % level only "
+                         f"by more than {lsd:.0f}")
+    if not lines:
+        return []
+    return ["", "Seed spread of the training-episode returns (last 10k), within agents, equal spreads "
+            "assumed; a smaller difference between two agents is within seed noise:", "", *lines]
 
 
 def _mean_std(values: list[float]) -> str:
@@ -281,8 +318,9 @@ def provenance(run: dict) -> dict:
 
 def changed_settings(run: dict) -> dict:
     """The run's settings that differ from ``dreamer.train``'s defaults for its task and agent (flat
-    dotted keys). Its model settings count against the recipe they match (``recipe`` is named where
-    that is not the default one), or, matching none, against its own recipe's."""
+    dotted keys). Its model settings (:func:`~dreamer.config.run_model`) count against the recipe they
+    match (``recipe`` is named where that is not the default one), or, matching none, against its own
+    recipe's."""
     from .train import parse  # the defaults the training command gives, recipe and all
 
     config = run["config"]
@@ -290,7 +328,8 @@ def changed_settings(run: dict) -> dict:
     base = name if name in RECIPES else TrainConfig.recipe  # renamed since: counted against the default
     defaults = parse([f"task={config['task']}", f"agent={config['agent']}", f"recipe={base}"]).resolved()
     defaults = _flat(dataclasses.asdict(defaults))
-    settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")})
+    settings = _flat({k: v for k, v in config.items() if not k.startswith("encoder_")}
+                     | {"model": run_model(config["model"])})
     changed = {k: v for k, v in settings.items()
                if k not in RUN_PLACE | {"seed", "recipe"} and defaults.get(k) != v}
     return ({"recipe": name} if name != TrainConfig.recipe else {}) | changed
@@ -314,7 +353,7 @@ def write(sweeps: str, out: str | Path, tasks: str = "", agents: str = "") -> di
     _csv(out / "curves.csv", ["task", "agent", "env_steps", "mean", "low", "high", "seeds"],
          [[r[k] for k in ("task", "agent", "env_steps", "mean", "low", "high", "seeds")] for r in curve_rows])
     lines, rows = table(runs)
-    (out / "table.md").write_text("\n".join(lines) + "\n")
+    (out / "table.md").write_text("\n".join(lines + seed_spread(runs)) + "\n")
     _csv(out / "table.csv",
          ["task", "env_steps", "agent", "seeds", "eval_return", "train_return_last_10k"], rows)
     lines, rows = aggregates(runs)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dreamer import report, sweep_report
-from dreamer.config import TrainConfig, recipe
+from dreamer.config import ModelConfig, TrainConfig, recipe
 from dreamer.train import parse
 
 
@@ -132,12 +132,34 @@ def test_folders_pool_their_runs_and_settings_that_differ_name_the_arms(tmp_path
     assert "Left out" not in (chosen / "aggregates.md").read_text()
 
 
+def test_the_seed_spread_pools_the_agents_of_two_or_more_seeds(tmp_path, capsys):
+    steps = list(range(10_000, 100_001, 10_000))
+    flat = [(s, 100.0) for s in steps]
+    runs = [(("cartpole_swingup", "equidreamer", seed, flat, [(95_000, r)], 100_000), {})
+            for seed, r in enumerate([200.0, 240.0])]
+    runs += [(("cartpole_swingup", "dreamerv3", 0, flat, [(95_000, 500.0)], 100_000), {})]  # 1 seed
+    exact = [(("cartpole_swingup", "equidreamer", seed, flat, [(95_000, r)], 100_000),
+              {"exact_symmetry": True}) for seed, r in enumerate([100.0, 130.0, 160.0])]
+    sweeps = f"{_folder(tmp_path / 'sweep', runs)},{_folder(tmp_path / 'exact', exact)}"
+    out = tmp_path / "out"
+    assert report.main([f"sweep={sweeps}", f"out={out}"]) == 0
+    table = (out / "table.md").read_text()
+    # variances 800 (df 1) and 900 (df 2): pooled (800 + 1800) / 3, s = 29.44; t₀.₉₇₅(3) = 3.1824,
+    # so 3.1824 · 29.44 · √(1/2 + 1/2) = 93.7
+    assert "- cartpole_swingup, 100k: pooled seed std 29.4 over 2 agent(s) (df 3); two agents of 2 seeds " \
+           "each differ at the 5 % level only by more than 94" in table
+    assert "cartpole_swingup, 50k" not in table  # no training episode ended before 50k
+
+
 def test_a_run_is_at_the_recipe_its_model_settings_match_whatever_recipe_it_named(tmp_path, capsys):
     """A run that set today's default recipe's values one by one on an older recipe ran the default;
-    a run of another recipe is named by it, with only what it changed beyond it."""
+    a run of another recipe is named by it, with only what it changed beyond it; a setting added
+    after a run (absent from its config) ran at its field default, not at today's recipe's value."""
     curve = [(s, 100.0) for s in range(10_000, 100_001, 10_000)]
     by_hand = dataclasses.asdict(recipe(TrainConfig.recipe))
     table2 = dict(dataclasses.asdict(recipe("paper_table2")), horizon=10)
+    before_imag_last = {k: v for k, v in by_hand.items() if k != "imag_last"}
+    assert by_hand["imag_last"] != ModelConfig.imag_last  # the recipe changed the setting's default
     root = _folder(tmp_path / "sweep", [
         (("cartpole_swingup", "equidreamer", 0, curve, [], 100_000), {"recipe": "table2_backprop",
                                                                      "model": by_hand}),
@@ -145,7 +167,8 @@ def test_a_run_is_at_the_recipe_its_model_settings_match_whatever_recipe_it_name
         (("cartpole_swingup", "equidreamer", 2, curve, [], 100_000), {"recipe": "paper_table2",
                                                                      "model": table2}),
         (("cartpole_swingup", "equidreamer", 3, curve, [], 100_000), {"recipe": "renamed_since",
-                                                                     "model": table2})])
+                                                                     "model": table2}),
+        (("cartpole_swingup", "equidreamer", 4, curve, [], 100_000), {"model": before_imag_last})])
     out = tmp_path / "out"
     assert report.main([f"sweep={root}", f"out={out}"]) == 0
     runs = {r["seed"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
@@ -156,6 +179,8 @@ def test_a_run_is_at_the_recipe_its_model_settings_match_whatever_recipe_it_name
     assert "model.critic_lr" in runs[3]["changed_settings"]
     assert [runs[s]["arm"] for s in range(3)] == ["equidreamer"] * 2 + ["equidreamer model.horizon=10 "
                                                                        "recipe=paper_table2"]
+    assert runs[4]["changed_settings"] == {"train_ratio": 64.0, "model.imag_last": ModelConfig.imag_last}
+    assert runs[4]["arm"] == f"equidreamer model.imag_last={ModelConfig.imag_last}"
 
 
 def test_the_runs_reports_pool_as_their_runs_do_and_a_run_named_twice_counts_once(sweep, tmp_path, capsys):
