@@ -178,6 +178,27 @@ def _rule_lines(rule: dict) -> list[str]:
     return lines
 
 
+def seed_spread(results: dict, arms: list[str], seeds: list[int]) -> list[str]:
+    """How large a lead the seeds resolve: the finished arms' training returns (last 10k) through
+    :func:`dreamer.sweep_report.least_significant_difference`."""
+    from .sweep_report import least_significant_difference
+
+    samples = [[r["train_return_last_10k"] for r in runs if r["train_return_last_10k"] is not None]
+               for arm in arms if _finished(runs := [results[arm, s] for s in seeds])]
+    try:
+        found = least_significant_difference(samples)
+    except ImportError:
+        return ["", 'Seed spread: not computed, scipy is not installed (pip install -e ".[sweep]").']
+    if found is None:
+        return []
+    pooled, df, lsd = found
+    return ["", f"Seed spread: the training returns (last {TRAIN_WINDOW} env steps) of an arm's seeds have a "
+                f"pooled standard deviation of {pooled:.1f} over {sum(len(v) > 1 for v in samples)} "
+                f"finished arm(s) (df {df}, equal spreads assumed); two arms of 2 seeds each differ at the "
+                f"5 % level (two-sided t test) only by more than {lsd:.0f}, so arms further than {TIE:g} "
+                f"from the leader can be within seed noise too."]
+
+
 def _mean(values):
     values = [v for v in values if v is not None]
     return sum(values) / len(values) if values else None
@@ -235,7 +256,7 @@ def tabulate(options: dict) -> tuple[dict, dict]:
                      f"**{_fmt(_mean(r['train_return_last_10k'] for r in got))}** | "
                      f"**{_fmt(_mean(r['train_return_mean'] for r in got))}** |")
     rule = decide(results, options["arms"], options["seeds"])
-    lines += _rule_lines(rule)
+    lines += _rule_lines(rule) + seed_spread(results, options["arms"], options["seeds"])
     # ψ's digest: an in-domain encoder pretrained on another CPU kind is another encoder (its float
     # rounding differs), and the arms compared should share one
     lines += ["", "Runs (commit, first start, machine, encoder and the digest of its weights):", ""]

@@ -215,28 +215,35 @@ def table(runs: list[dict]) -> tuple[list[str], list[list]]:
     return lines, rows
 
 
-def seed_spread(runs: list[dict]) -> list[str]:
-    """Per task and budget, how large a difference of training-episode returns the seeds resolve: the
-    pooled standard deviation s within agents (those with ≥ 2 seeds there, equal spreads assumed)
-    and the least significant difference t₀.₉₇₅(df) · s · √(1/n₁ + 1/n₂) of a two-sided 5 % t test
-    between two agents of n₁ = n₂ = 2 seeds (Fisher's LSD)."""
+def least_significant_difference(samples: list[list[float]]) -> tuple[float, int, float] | None:
+    """(s, df, LSD) of per-agent samples: the standard deviation s pooled within the agents of ≥ 2
+    values (equal spreads assumed), its degrees of freedom, and the least significant difference
+    t₀.₉₇₅(df) · s · √(1/n₁ + 1/n₂) of a two-sided 5 % t test between two agents of n₁ = n₂ = 2
+    seeds (Fisher's LSD); None where no agent has two values."""
     from scipy import stats
 
+    spreads = [(len(v) - 1, np.var(v, ddof=1)) for v in samples if len(v) > 1]
+    if not spreads:
+        return None
+    df = sum(d for d, _ in spreads)
+    pooled = float(np.sqrt(sum(d * var for d, var in spreads) / df))
+    return pooled, df, float(stats.t.ppf(0.975, df) * pooled * np.sqrt(1 / 2 + 1 / 2))
+
+
+def seed_spread(runs: list[dict]) -> list[str]:
+    """Per task and budget, how large a difference of training-episode returns the seeds resolve
+    (:func:`least_significant_difference` over the agents' seeds there)."""
     budgets = _budgets(runs)
     groups, lines = _groups(runs), []
     for task in sorted({r["task"] for r in runs}):
         for budget in budgets:
-            spreads = []
-            for (t, _), group in groups.items():
-                values = [v for v in (at_budget(r, budget)[1] for r in group) if v is not None]
-                if t == task and len(values) > 1:
-                    spreads.append((len(values) - 1, np.var(values, ddof=1)))
-            if not spreads:
+            samples = [[v for v in (at_budget(r, budget)[1] for r in group) if v is not None]
+                       for (t, _), group in groups.items() if t == task]
+            if (found := least_significant_difference(samples)) is None:
                 continue
-            df = sum(d for d, _ in spreads)
-            pooled = np.sqrt(sum(d * var for d, var in spreads) / df)
-            lsd = stats.t.ppf(0.975, df) * pooled * np.sqrt(1 / 2 + 1 / 2)
-            lines.append(f"- {task}, {budget // 1000}k: pooled seed std {pooled:.1f} over {len(spreads)} "
+            pooled, df, lsd = found
+            agents = sum(len(v) > 1 for v in samples)
+            lines.append(f"- {task}, {budget // 1000}k: pooled seed std {pooled:.1f} over {agents} "
                          f"agent(s) (df {df}); two agents of 2 seeds each differ at the 5 % level only "
                          f"by more than {lsd:.0f}")
     if not lines:

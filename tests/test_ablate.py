@@ -155,3 +155,14 @@ def test_the_rule_that_ends_the_ab_by_hand():
     assert rule["decided"] and rule["default"] == "defaults" and rule["leader"] is None
     rule = ablate.decide(_runs({"defaults": (120, 130), "g": (110, 120)}), ["defaults", "g"], seeds)
     assert rule["default"] == rule["leader"] == "defaults" and rule["indistinguishable"] == ["g"]
+
+
+def test_the_seed_spread_of_the_finished_arms_by_hand():
+    """a: 100, 140 (variance 800); b: 200, 230 (450); c has a seed short of its steps and is left out.
+    Pooled s = √((800 + 450) / 2) = 25 with df 2; t₀.₉₇₅(2) = 4.3027, so the least significant
+    difference is 4.3027 · 25 · √(1/2 + 1/2) = 107.6."""
+    runs = _runs({"a": (100, 140), "b": (200, 230), "c": (0, 300)}, steps={("c", 1): 48_000})
+    line = ablate.seed_spread(runs, ["a", "b", "c"], [0, 1])[-1]
+    assert "pooled standard deviation of 25.0 over 2 finished arm(s) (df 2" in line
+    assert "only by more than 108," in line
+    assert ablate.seed_spread(_runs({"a": (100, 140)}, steps={("a", 1): 48_000}), ["a"], [0, 1]) == []
