@@ -340,6 +340,26 @@ def test_audit_report_names_machine_commit_and_command(tmp_path, capsys):
     assert stop.value.code == 2 and "unknown task 'cartpole'; valid: " in capsys.readouterr().err
 
 
+def test_camera_view_counts_the_cart_along_its_rail(tmp_path, capsys):
+    """benchmarks/camera_view.py: the cart in view mid-rail, out of it past the rail's ends; a task
+    without a sliding body is one error line and exit 2."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import camera_view
+
+    out = tmp_path / "view.md"
+    assert camera_view.main(["--points", "3", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "Machine: " in text and "Code: " in text
+    rows = [line.split("|")[1:4] for line in text.splitlines()
+            if line.startswith("| ") and "position" not in line]
+    counts = {cell[0].strip(): (int(cell[1]), int(cell[2])) for cell in rows}
+    assert list(counts) == ["-1.98 (past the limit)", "-1.80", "+0.00", "+1.80", "+1.98 (past the limit)"]
+    assert min(counts["+0.00"]) > 50
+    assert counts["-1.98 (past the limit)"] == counts["+1.98 (past the limit)"] == (0, 0)
+    assert camera_view.main(["--task", "reacher_easy", "--out", str(tmp_path / "none.md")]) == 2
+    assert capsys.readouterr().err.count("\n") == 1 and not (tmp_path / "none.md").exists()
+
+
 # -- errors users make ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("call, message", [
     (lambda: envs.make("cartpole_swingupp"), "valid tasks: "),
