@@ -71,8 +71,10 @@ def write(logdir: str | Path, out: str | Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     updates = [r for r in rows if "updates" in r]
     update_keys = sorted({k for r in updates for k in r} - {"env_steps", "wall_s"})
+    episodes = [r for r in rows if "train/return" in r]  # with their joints' motion, on DMC tasks
+    episode_keys = sorted({k for r in episodes for k in r} - {"env_steps", "wall_s", "train/return"})
     tables = {"eval": ("eval/return", ["eval/return", "eval/return_std"]),
-              "train": ("train/return", ["train/return"]), "updates": ("updates", update_keys)}
+              "train": ("train/return", ["train/return", *episode_keys]), "updates": ("updates", update_keys)}
     for name in REPORT_CSVS:
         key, columns = tables[name]
         with open(out / f"{name}.csv", "w", newline="") as f:

@@ -146,9 +146,14 @@ class Trainer:
         bar = Progress(cfg.steps, counters, self.logger, enabled=cfg.progress)
         last = {"train/return": float("nan"), "eval/return": float("nan")}
         metrics = {}
+        # a DMC task's joints over each training episode: when a policy settles into, e.g., pushing
+        # cartpole's cart against an end of the rail, the log says so, not only the return
+        scenes = [] if envs.family(cfg.task) is envs.dmc else None
 
         def new_episode():
             actor.reset()
+            if scenes is not None:
+                scenes.clear()
             seed = cfg.seed * 100_000 + counters["episodes"]
             obs = env.reset(seed=seed)[0]
             # drawn only where experts are asked for, so that other runs keep their random stream
@@ -174,7 +179,9 @@ class Trainer:
                 else:
                     agent.eval()
                     action = actor(x, first, explore=True)
-                obs, reward, terminated, truncated, _ = env.step(action)
+                obs, reward, terminated, truncated, info = env.step(action)
+                if scenes is not None:
+                    scenes.append(info["physics_state"])
                 first, episode_return = False, episode_return + reward
                 counters["agent_steps"] += 1
                 counters["env_steps"] += cfg.action_repeat
@@ -182,7 +189,8 @@ class Trainer:
                 if terminated or truncated:
                     end_episode(obs, action, reward, terminated)
                     last["train/return"] = episode_return
-                    self.logger.write(steps, {"train/return": episode_return})
+                    moved = {} if scenes is None else episode_motion(env.unwrapped.motion(scenes))
+                    self.logger.write(steps, {"train/return": episode_return, **moved})
                     obs, reward, terminated, first, episode_return, expert = new_episode()
                 if steps >= cfg.prefill and len(replay) >= cfg.window:
                     agent.train()
@@ -207,6 +215,18 @@ class Trainer:
                               f"checkpoint written to {self.ckpt_path}: rerun the same command to resume",
                               128 + stop.received.value)
         return {**counters, **last}
+
+
+def episode_motion(motion: dict[str, dict]) -> dict[str, float]:
+    """A training episode's joints (:meth:`envs.dmc.env.DMCEnv.motion`) as log scalars: each limited
+    joint's share of steps at a limit, each hinge's total turns."""
+    logged = {}
+    for joint, stats in motion.items():
+        if "at_limit" in stats:
+            logged[f"train/at_limit/{joint}"] = stats["at_limit"]
+        if "turns_total" in stats:
+            logged[f"train/turns/{joint}"] = stats["turns_total"]
+    return logged
 
 
 def main(argv: list[str]) -> int:

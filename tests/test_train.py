@@ -11,6 +11,7 @@ import pytest
 import torch
 
 import dreamer.rssm
+import envs
 from dreamer import evaluate, provenance, train
 from test_compile import needs_compiler
 
@@ -463,6 +464,35 @@ def test_an_evaluation_due_mid_episode_ends_that_training_episode(tmp_path):
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert [r["env_steps"] for r in rows if "eval/return" in r] == [40, 80]
     assert not any("train/return" in r for r in rows)  # a cut episode is not a training return
+
+
+def test_each_training_episode_logs_its_joints_motion(tmp_path):
+    """A DMC training episode's row carries each limited joint's share of steps at a limit and each
+    hinge's total turns: those of the episode replayed from its stored actions; the report's train.csv
+    has them as columns."""
+    import csv
+
+    from dreamer import report
+    from dreamer.replay import chunk_files
+
+    assert _run(tmp_path, "task=cartpole_swingup", "steps=1000", "prefill=1000", "eval_episodes=0") == 0
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    (episode,) = [r for r in rows if "train/return" in r]
+    stored = [np.load(chunk) for chunk in chunk_files(tmp_path / "run" / "replay")]
+    actions, is_first = (np.concatenate([f[key] for f in stored]) for key in ("action", "is_first"))
+    assert list(np.flatnonzero(is_first)) == [0] and len(actions) == 251  # a_0 is the reset's zero
+    env = envs.make("cartpole_swingup", action_repeat=4)
+    env.reset(seed=0)
+    scenes = [env.step(a)[4]["physics_state"] for a in actions[1:]]
+    moved = env.motion(scenes)
+    env.close()
+    assert episode["train/at_limit/slider"] == moved["slider"]["at_limit"]
+    assert episode["train/turns/hinge_1"] == moved["hinge_1"]["turns_total"] > 0
+    report.write(tmp_path / "run", tmp_path / "report")
+    with open(tmp_path / "report" / "train.csv") as f:
+        (row,) = list(csv.DictReader(f))
+    assert float(row["train_turns_hinge_1"]) == pytest.approx(moved["hinge_1"]["turns_total"], rel=1e-5)
+    assert set(row) == {"env_steps", "wall_s", "train_return", "train_at_limit_slider", "train_turns_hinge_1"}
 
 
 def test_checkpoints_of_the_previous_format_load_and_newer_ones_are_refused(tmp_path, capsys):
