@@ -52,22 +52,33 @@ def read_arm(path: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def run_arm(run: Path, precision: str, seed: int, updates: int, path: Path, log=print) -> list[dict]:
-    """``updates`` updates from ``run``'s checkpoint in ``precision`` with training noise ``seed``;
-    writes and returns one row of metrics per update."""
+def restored(run: Path, precision: str, log=print) -> tuple[Session, Replay]:
+    """A session on ``run``'s checkpoint in ``precision`` — weights, optimiser states and replay as a
+    resume restores them (not its random states: the batches and the noise are the caller's) — and
+    the replay, loaded from a copy of the run's chunks (restoring may rewrite them)."""
     ckpt = checkpoint.load(run / checkpoint.CHECKPOINT)
     cfg = dataclasses.replace(ckpt["config"], precision=precision)
     device = resolve_device(cfg.device)
-    session = Session(cfg, device, log=lambda m: log(m))
+    session = Session(cfg, device, log=log)
     try:
-        agent = session.agent
-        with tempfile.TemporaryDirectory() as tmp:  # a copy: restoring may rewrite a run's chunks
+        with tempfile.TemporaryDirectory() as tmp:
             for chunk in (run / "replay").glob("*.npz"):
                 shutil.copy(chunk, tmp)
             replay = Replay(cfg.capacity, session.replay_spec(), tmp)
-            # weights, optimiser states and replay as a resume restores them (the random states are
-            # replaced below: the batches and the noise are the arm's)
-            checkpoint.restore(ckpt, agent, np.random.default_rng(), replay, device)
+            checkpoint.restore(ckpt, session.agent, np.random.default_rng(), replay, device)
+    except BaseException:
+        session.close()
+        raise
+    return session, replay
+
+
+def run_arm(run: Path, precision: str, seed: int, updates: int, path: Path, log=print) -> list[dict]:
+    """``updates`` updates from ``run``'s checkpoint in ``precision`` with training noise ``seed``;
+    writes and returns one row of metrics per update."""
+    session, replay = restored(run, precision, log)
+    cfg, device = session.cfg, session.device
+    try:
+        agent = session.agent
         batches, rows = np.random.default_rng(BATCH_SEED), []
         torch.manual_seed(seed)
         agent.train()
