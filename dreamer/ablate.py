@@ -191,10 +191,10 @@ def seed_spread(results: dict, arms: list[str], seeds: list[int]) -> list[str]:
         return ["", 'Seed spread: not computed, scipy is not installed (pip install -e ".[sweep]").']
     if found is None:
         return []
-    pooled, df, lsd = found
+    pooled, df, lsd, n = found
     return ["", f"Seed spread: the training returns (last {TRAIN_WINDOW} env steps) of an arm's seeds have a "
                 f"pooled standard deviation of {pooled:.1f} over {sum(len(v) > 1 for v in samples)} "
-                f"finished arm(s) (df {df}, equal spreads assumed); two arms of 2 seeds each differ at the "
+                f"finished arm(s) (df {df}, equal spreads assumed); two arms of {n} seeds each differ at the "
                 f"5 % level (two-sided t test) only by more than {lsd:.0f}, so arms further than {TIE:g} "
                 f"from the leader can be within seed noise too."]
 

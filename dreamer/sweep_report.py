@@ -215,19 +215,20 @@ def table(runs: list[dict]) -> tuple[list[str], list[list]]:
     return lines, rows
 
 
-def least_significant_difference(samples: list[list[float]]) -> tuple[float, int, float] | None:
-    """(s, df, LSD) of per-agent samples: the standard deviation s pooled within the agents of ≥ 2
+def least_significant_difference(samples: list[list[float]]) -> tuple[float, int, float, int] | None:
+    """(s, df, LSD, n) of per-agent samples: the standard deviation s pooled within the agents of ≥ 2
     values (equal spreads assumed), its degrees of freedom, and the least significant difference
-    t₀.₉₇₅(df) · s · √(1/n₁ + 1/n₂) of a two-sided 5 % t test between two agents of n₁ = n₂ = 2
-    seeds (Fisher's LSD); None where no agent has two values."""
+    t₀.₉₇₅(df) · s · √(2/n) of a two-sided 5 % t test between two agents of n seeds each (Fisher's
+    LSD), n the fewest seeds of those agents; None where no agent has two values."""
     from scipy import stats
 
     spreads = [(len(v) - 1, np.var(v, ddof=1)) for v in samples if len(v) > 1]
     if not spreads:
         return None
     df = sum(d for d, _ in spreads)
+    n = min(d for d, _ in spreads) + 1
     pooled = float(np.sqrt(sum(d * var for d, var in spreads) / df))
-    return pooled, df, float(stats.t.ppf(0.975, df) * pooled * np.sqrt(1 / 2 + 1 / 2))
+    return pooled, df, float(stats.t.ppf(0.975, df) * pooled * np.sqrt(2 / n)), n
 
 
 def seed_spread(runs: list[dict]) -> list[str]:
@@ -241,10 +242,10 @@ def seed_spread(runs: list[dict]) -> list[str]:
                        for (t, _), group in groups.items() if t == task]
             if (found := least_significant_difference(samples)) is None:
                 continue
-            pooled, df, lsd = found
+            pooled, df, lsd, n = found
             agents = sum(len(v) > 1 for v in samples)
             lines.append(f"- {task}, {budget // 1000}k: pooled seed std {pooled:.1f} over {agents} "
-                         f"agent(s) (df {df}); two agents of 2 seeds each differ at the 5 % level only "
+                         f"agent(s) (df {df}); two agents of {n} seeds each differ at the 5 % level only "
                          f"by more than {lsd:.0f}")
     if not lines:
         return []

@@ -151,6 +151,18 @@ def test_the_seed_spread_pools_the_agents_of_two_or_more_seeds(tmp_path, capsys)
     assert "cartpole_swingup, 50k" not in table  # no training episode ended before 50k
 
 
+def test_the_least_difference_is_for_agents_of_the_seeds_they_have():
+    from scipy import stats
+
+    from dreamer.sweep_report import least_significant_difference
+
+    # two agents of 3 seeds, variances 100 and 400: pooled s = √250 over df 4, LSD t · s · √(2/3)
+    pooled, df, lsd, n = least_significant_difference([[10.0, 20.0, 30.0], [0.0, 20.0, 40.0]])
+    assert (df, n) == (4, 3) and pooled == pytest.approx(250 ** 0.5)
+    assert lsd == pytest.approx(stats.t.ppf(0.975, 4) * 250 ** 0.5 * (2 / 3) ** 0.5)
+    assert least_significant_difference([[1.0], [2.0]]) is None
+
+
 def test_a_run_is_at_the_recipe_its_model_settings_match_whatever_recipe_it_named(tmp_path, capsys):
     """A run that set today's default recipe's values one by one on an older recipe ran the default;
     a run of another recipe is named by it, with only what it changed beyond it; a setting added
