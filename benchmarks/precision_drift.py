@@ -110,7 +110,8 @@ def report(args, errors: dict, shapes: dict) -> str:
         f"From the checkpoint of `{args.run}`: {args.batches} replayed batches of {shapes['batch']} × "
         f"{shapes['window']} steps and imagination of {shapes['horizon']} steps from {shapes['starts']} "
         "starts each, the same weights and noise in every precision. Error against float64 per step, "
-        f"‖x_p[t] − x_64[t]‖ / mean_t ‖x_64[t]‖, mean over batches; bfloat16's unit roundoff u = 2⁻⁸ = {u:.4f}.",
+        f"‖x_p[t] − x_64[t]‖ / mean_t ‖x_64[t]‖, mean over batches; bfloat16's unit roundoff "
+        f"u = 2⁻⁸ = {u:.4f}.",
         "",
         "| quantity | float32: first, last step | bfloat16: first, middle, last step | bfloat16 last / u |",
         "|---|---|---|---|",
