@@ -52,6 +52,21 @@ def read_arm(path: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
+def run_parser(doc: str) -> argparse.ArgumentParser:
+    """The options of a script that starts from a run's checkpoint: ``--run`` and the help text."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--run", type=Path, required=True, help="a run folder with a checkpoint and replay/")
+    return parser
+
+
+def parsed(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    """The arguments, with one error line (exit 2) where ``--run`` holds no checkpoint."""
+    args = parser.parse_args()
+    if not (args.run / checkpoint.CHECKPOINT).is_file():
+        parser.error(f"no checkpoint in {args.run}; give a run folder (--run)")
+    return args
+
+
 def restored(run: Path, precision: str, log=print) -> tuple[Session, Replay]:
     """A session on ``run``'s checkpoint in ``precision`` — weights, optimiser states and replay as a
     resume restores them (not its random states: the batches and the noise are the caller's) — and
@@ -147,17 +162,13 @@ def report(args, arms: dict, table: list[dict], window: int) -> str:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run", type=Path, required=True, help="a run folder with a checkpoint and replay/")
+    parser = run_parser(__doc__)
     parser.add_argument("--updates", type=int, default=2000)
     parser.add_argument("--seeds", default="0,1")
     parser.add_argument("--precisions", default="float32,bfloat16")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "precision_ab")
-    args = parser.parse_args()
-    if not (args.run / checkpoint.CHECKPOINT).is_file():
-        parser.error(f"no checkpoint in {args.run}; give a run folder (--run)")
+    args = parsed(parser)
     configure(args.threads)
     seeds, precisions = [int(s) for s in args.seeds.split(",")], args.precisions.split(",")
     for precision in precisions:

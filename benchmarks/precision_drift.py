@@ -16,7 +16,6 @@ changes: ``no_grad``, training mode (the weights expanded once per sequence, as 
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import datetime
 import sys
@@ -25,12 +24,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dreamer import checkpoint
 from dreamer.runtime import configure
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import provenance, write_report  # noqa: E402 - needs the sys.path entry above
-from precision_ab import restored  # noqa: E402
+from precision_ab import parsed, restored, run_parser  # noqa: E402
 
 BATCH_SEED = 12345
 PRECISIONS = ("float32", "bfloat16")
@@ -127,15 +125,11 @@ def report(args, errors: dict, shapes: dict) -> str:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run", type=Path, required=True, help="a run folder with a checkpoint and replay/")
+    parser = run_parser(__doc__)
     parser.add_argument("--batches", type=int, default=4)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "precision_drift.md")
-    args = parser.parse_args()
-    if not (args.run / checkpoint.CHECKPOINT).is_file():
-        parser.error(f"no checkpoint in {args.run}; give a run folder (--run)")
+    args = parsed(parser)
     configure(args.threads)
     errors, shapes = measure(args.run, args.batches)
     write_report(report(args, errors, shapes), args.out)
